@@ -1,0 +1,114 @@
+"""The reader/writer registry behind :func:`fusion.io.read_cloud` and :func:`write_cloud`."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Protocol
+
+from fusion.errors import InputError
+from fusion.types import Cloud
+
+log = logging.getLogger(__name__)
+
+
+class Reader(Protocol):
+    """Reads a whole file into a :class:`Cloud`. Raises :class:`InputError` on bad input."""
+
+    def __call__(self, path: Path, **options: Any) -> Cloud: ...
+
+
+class Writer(Protocol):
+    """Writes a :class:`Cloud` to ``path`` (atomically: temp name, then rename)."""
+
+    def __call__(self, path: Path, cloud: Cloud, **options: Any) -> None: ...
+
+
+READERS: dict[str, Reader] = {}
+"""Format name → reader. Format names are lower-case extensions without the dot (``las``)."""
+WRITERS: dict[str, Writer] = {}
+"""Format name → writer."""
+_FOLDER_FORMATS: dict[str, Callable[[Path], bool]] = {}
+_plugins_loaded = False
+
+
+def register_reader(
+    fmt: str, reader: Reader, *, folder_probe: Callable[[Path], bool] | None = None
+) -> None:
+    """Register ``reader`` for format ``fmt``; ``folder_probe`` recognises folder formats."""
+    READERS[fmt.lower()] = reader
+    if folder_probe is not None:
+        _FOLDER_FORMATS[fmt.lower()] = folder_probe
+
+
+def register_writer(fmt: str, writer: Writer) -> None:
+    """Register ``writer`` for format ``fmt``."""
+    WRITERS[fmt.lower()] = writer
+
+
+def _load_plugins() -> None:
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    for group in ("fusion.readers", "fusion.writers"):
+        for ep in entry_points(group=group):
+            try:
+                ep.load()(__import__(__name__, fromlist=["_"]))
+            except Exception as exc:  # a broken plug-in must not break the built-ins
+                log.warning("could not load %s plug-in %r: %s", group, ep.name, exc)
+
+
+def cloud_format(path: str | Path) -> str:
+    """The registry key for ``path``: its extension, or a folder format's name.
+
+    Raises:
+        InputError: the extension (or folder) is not a known point-cloud format.
+    """
+    _load_plugins()
+    p = Path(path)
+    if p.is_dir():
+        for fmt, probe in _FOLDER_FORMATS.items():
+            if probe(p):
+                return fmt
+        raise InputError(
+            p, "folder is not a known point-cloud format", expected="a COLMAP model folder"
+        )
+    fmt = p.suffix.lower().lstrip(".")
+    if fmt not in READERS and fmt not in WRITERS:
+        known = ", ".join(sorted(set(READERS) | set(WRITERS)))
+        raise InputError(p, f"unknown point-cloud file type '.{fmt}'", expected=f"one of {known}")
+    return fmt
+
+
+def read_cloud(path: str | Path, **options: Any) -> Cloud:
+    """Read a whole point-cloud file (or COLMAP folder) into a :class:`Cloud`.
+
+    Raises:
+        InputError: missing file, unknown type, or malformed content.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError(p, "file does not exist")
+    fmt = cloud_format(p)
+    if fmt not in READERS:
+        raise InputError(p, f"fusion can write '.{fmt}' but not read it")
+    return READERS[fmt](p, **options)
+
+
+def write_cloud(path: str | Path, cloud: Cloud, **options: Any) -> Path:
+    """Write ``cloud`` to ``path`` in the format of its extension, atomically.
+
+    Raises:
+        InputError: unknown output type.
+    """
+    p = Path(path)
+    fmt = p.suffix.lower().lstrip(".")
+    _load_plugins()
+    if fmt not in WRITERS:
+        known = ", ".join(sorted(WRITERS))
+        raise InputError(p, f"cannot write file type '.{fmt}'", expected=f"one of {known}")
+    WRITERS[fmt](p, cloud, **options)
+    return p

@@ -1,0 +1,74 @@
+"""Measuring wall time and peak memory (this process plus its children) around a block."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from types import TracebackType
+
+import psutil
+
+
+def tree_rss_bytes(proc: psutil.Process | None = None) -> int:
+    """Resident memory of ``proc`` (default: this process) plus all its descendants, in bytes."""
+    p = proc or psutil.Process()
+    total = 0
+    try:
+        total += p.memory_info().rss
+        for child in p.children(recursive=True):
+            try:
+                total += child.memory_info().rss
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                continue
+    except (psutil.NoSuchProcess, psutil.AccessDenied):
+        pass
+    return total
+
+
+@dataclass
+class ResourceMonitor:
+    """Samples the process tree's RSS every ``interval_s`` in a thread while in a ``with`` block.
+
+    Attributes after exit: ``wall_s`` (seconds), ``peak_rss_bytes`` (max of the summed RSS of
+    this process and its children), ``start_rss_bytes``.
+    """
+
+    interval_s: float = 0.02
+    wall_s: float = 0.0
+    peak_rss_bytes: int = 0
+    start_rss_bytes: int = 0
+    _stop: threading.Event = field(default_factory=threading.Event, repr=False)
+    _thread: threading.Thread | None = field(default=None, repr=False)
+    _t0: float = field(default=0.0, repr=False)
+
+    def _sample(self) -> None:
+        proc = psutil.Process()
+        while not self._stop.wait(self.interval_s):
+            self.peak_rss_bytes = max(self.peak_rss_bytes, tree_rss_bytes(proc))
+
+    def __enter__(self) -> ResourceMonitor:
+        self.start_rss_bytes = tree_rss_bytes()
+        self.peak_rss_bytes = self.start_rss_bytes
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._t0 = time.perf_counter()
+        self._thread.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.wall_s = time.perf_counter() - self._t0
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        self.peak_rss_bytes = max(self.peak_rss_bytes, tree_rss_bytes())
+
+    @property
+    def peak_rss_mb(self) -> float:
+        """Peak summed RSS in MiB."""
+        return self.peak_rss_bytes / 2**20

@@ -1,0 +1,1 @@
+"""Built-in pipeline stages; importing this package registers them."""

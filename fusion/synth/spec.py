@@ -1,0 +1,341 @@
+"""The scene spec: pydantic models of everything :func:`fusion.synth.generate_scene` builds.
+
+Every model forbids unknown keys and every field has a default and a docstring (the CLI shows
+them as help), so ``SceneSpec()`` is the demo scene and ``SceneSpec.model_validate(d)`` accepts a
+plain dict parsed from YAML.
+
+Frames used by the spec:
+
+* **building frame**: origin at the centre of the room's floor (top of the floor slab), x along
+  the building's length, y along its width, z up, metres. Object positions, scanner stations
+  and openings are given in it, so they stay inside the room whatever ``building.yaw_deg`` is.
+* **lidar_local** (the frame of every truth quantity): the building frame rotated about z by
+  ``building.yaw_deg``; it equals the LiDAR file's absolute coordinates minus
+  ``georef.offset``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Float3 = tuple[float, float, float]
+
+
+class _Spec(BaseModel):
+    """Base of every spec model: unknown keys are errors, attribute docstrings become help."""
+
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True)
+
+
+class OpeningSpec(_Spec):
+    """A window or door: a rectangular hole through one wall."""
+
+    wall: Literal["south", "east", "north", "west"] = "south"
+    """Which wall (building frame): south is at y = -width/2, east at x = +length/2, north at
+    y = +width/2, west at x = -length/2."""
+    centre: float = 0.0
+    """Centre of the opening along the wall, m from the wall's middle (towards +x on the
+    south/north walls, towards +y on the east/west walls)."""
+    width: float = Field(default=1.2, gt=0)
+    """Opening width along the wall, m."""
+    sill: float = Field(default=0.9, ge=0)
+    """Height of the opening's bottom edge above the floor, m (0 for a door)."""
+    height: float = Field(default=1.2, gt=0)
+    """Opening height, m."""
+
+
+def _default_openings() -> list[OpeningSpec]:
+    return [
+        OpeningSpec(wall="south", centre=-3.5, width=1.0, sill=0.0, height=2.1),
+        OpeningSpec(wall="north", centre=2.0, width=1.6, sill=0.9, height=1.3),
+        OpeningSpec(wall="east", centre=0.5, width=1.2, sill=1.0, height=1.1),
+        OpeningSpec(wall="west", centre=-1.0, width=1.0, sill=1.0, height=1.1),
+    ]
+
+
+class BuildingSpec(_Spec):
+    """One rectangular room with thick walls, a floor slab, an optional ceiling and openings."""
+
+    length: float = Field(default=12.0, gt=0)
+    """Interior size along the building's x axis, m."""
+    width: float = Field(default=8.0, gt=0)
+    """Interior size along the building's y axis, m."""
+    height: float = Field(default=3.0, gt=0)
+    """Interior height from the floor to the ceiling, m."""
+    wall_thickness: float = Field(default=0.25, gt=0)
+    """Thickness of every wall, m."""
+    floor_thickness: float = Field(default=0.3, gt=0)
+    """Thickness of the floor/ground slab below z = 0, m."""
+    ceiling: bool = True
+    """Close the room with a ceiling slab; false leaves the top open (the outside can then be
+    scanned over the walls)."""
+    ceiling_thickness: float = Field(default=0.25, gt=0)
+    """Thickness of the ceiling slab, m."""
+    yaw_deg: float = 23.0
+    """Rotation of the building about the vertical, degrees counter-clockwise from the local
+    x (east) axis: the walls' horizontal normals point at yaw, yaw + 90°, yaw + 180°, yaw + 270°."""
+    ground_margin: float = Field(default=6.0, ge=0)
+    """How far the ground slab reaches beyond the outer face of the walls, m."""
+    openings: list[OpeningSpec] = Field(default_factory=_default_openings)
+    """Windows and doors."""
+
+    def wall_length(self, wall: str) -> float:
+        """Interior length of ``wall`` (m): the room's length for south/north, width otherwise."""
+        return self.length if wall in ("south", "north") else self.width
+
+    @model_validator(mode="after")
+    def _openings_fit(self) -> BuildingSpec:
+        for i, o in enumerate(self.openings):
+            half = self.wall_length(o.wall) / 2
+            if abs(o.centre) + o.width / 2 > half - 0.05:
+                raise ValueError(
+                    f"openings[{i}] ({o.wall} wall) reaches beyond the wall: |centre| + width/2 "
+                    f"must be at most {half - 0.05:.2f} m"
+                )
+            if o.sill + o.height > self.height - 0.05:
+                raise ValueError(
+                    f"openings[{i}] reaches above the ceiling: sill + height must be at most "
+                    f"{self.height - 0.05:.2f} m"
+                )
+        for wall in ("south", "east", "north", "west"):
+            spans = sorted(
+                (o.centre - o.width / 2, o.centre + o.width / 2)
+                for o in self.openings
+                if o.wall == wall
+            )
+            for (_, end), (start, _) in zip(spans, spans[1:]):
+                if start < end + 0.05:
+                    raise ValueError(f"two openings on the {wall} wall overlap")
+        return self
+
+
+class ObjectSpec(_Spec):
+    """A free-standing object on the floor."""
+
+    name: str = Field(default="object", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    """Unique name of the object (used by ``target_object`` and in truth.json)."""
+    type: Literal["bench", "statue", "box"] = "box"
+    """Shape: `bench` (seat slab on two panel legs and a stretcher), `statue` (plinth, torso,
+    head and arms from boxes, ellipsoids and a cylinder) or `box`."""
+    size: Float3 = (0.6, 0.6, 0.6)
+    """Length × width × height of the object's bounding box, m (a bench's length is its seat's
+    length, its height the seat's top)."""
+    position: tuple[float, float] = (0.0, 0.0)
+    """Centre of the object's footprint in the building frame, m from the room's centre."""
+    yaw_deg: float = 0.0
+    """Rotation of the object about the vertical relative to the building, degrees."""
+
+    @model_validator(mode="after")
+    def _positive_size(self) -> ObjectSpec:
+        if not all(math.isfinite(s) and s > 0 for s in self.size):
+            raise ValueError(f"size must be three positive lengths in metres, got {self.size}")
+        return self
+
+
+def _default_objects() -> list[ObjectSpec]:
+    return [
+        ObjectSpec(name="bench", type="bench", size=(2.0, 0.45, 0.45), position=(-3.0, 2.3),
+                   yaw_deg=8.0),
+        ObjectSpec(name="statue", type="statue", size=(0.8, 0.6, 1.8), position=(1.5, -0.5),
+                   yaw_deg=-25.0),
+        ObjectSpec(name="crate", type="box", size=(0.6, 0.5, 0.7), position=(4.6, 2.6),
+                   yaw_deg=35.0),
+    ]
+
+
+class TextureSpec(_Spec):
+    """Procedural solid (3D) texture: multi-octave value noise plus sharp-edged spots."""
+
+    frequency: float = Field(default=4.0, gt=0)
+    """Base spatial frequency of the noise, cycles per metre (objects use 1.6× this)."""
+    octaves: int = Field(default=3, ge=1, le=6)
+    """Number of noise octaves (each costs one lookup per sample)."""
+    lacunarity: float = Field(default=2.2, gt=1)
+    """Frequency ratio between successive octaves."""
+    contrast: float = Field(default=0.7, gt=0, le=1)
+    """Strength of the noise modulation of each part's base colour (0..1)."""
+    spots: float = Field(default=0.3, ge=0, lt=1)
+    """Fraction of each surface covered by sharp-edged dark and light spots (SIFT features)."""
+
+
+class StationSpec(_Spec):
+    """One terrestrial-scanner set-up."""
+
+    position: Float3 = (0.0, 0.0, 1.6)
+    """Scanner centre in the building frame (x, y from the room's centre, z above the floor), m."""
+
+
+def _default_stations() -> list[StationSpec]:
+    return [
+        StationSpec(position=(-4.0, -2.4, 1.5)),
+        StationSpec(position=(0.0, 2.8, 1.7)),
+        StationSpec(position=(4.0, -2.5, 1.4)),
+    ]
+
+
+class LidarSpec(_Spec):
+    """Simulated terrestrial laser scan (spherical pattern per station), written as LAS/LAZ."""
+
+    format: Literal["laz", "las"] = "laz"
+    """Output file type: `laz` (compressed) or `las`."""
+    stations: list[StationSpec] = Field(default_factory=_default_stations, min_length=1)
+    """Scanner stations; points carry their index as `scanner_id` (0-based)."""
+    angular_resolution_deg: float = Field(default=0.3, gt=0, le=10)
+    """Angular step between neighbouring rays in azimuth and elevation, degrees."""
+    target_points: int | None = Field(default=None, gt=0)
+    """If set, choose the angular resolution so the whole scan has about this many points
+    (overrides `angular_resolution_deg`)."""
+    elevation_min_deg: float = Field(default=-60.0, ge=-90, le=90)
+    """Lowest elevation of the scan pattern, degrees above the horizon."""
+    elevation_max_deg: float = Field(default=90.0, ge=-90, le=90)
+    """Highest elevation of the scan pattern, degrees above the horizon."""
+    min_range: float = Field(default=0.3, ge=0)
+    """Returns closer than this are discarded, m."""
+    max_range: float = Field(default=60.0, gt=0)
+    """Returns farther than this are discarded, m."""
+    range_noise_sigma: float = Field(default=0.002, ge=0)
+    """Standard deviation of the Gaussian range noise along each ray, m."""
+    dropout: float = Field(default=0.02, ge=0, lt=1)
+    """Probability that a return is randomly lost."""
+    rgb: bool = False
+    """Colour the points from the texture (LAS point format 7 instead of 6)."""
+    chunk_rays: int = Field(default=1_000_000, gt=0, le=4_000_000)
+    """Rays cast and written per chunk (bounds memory; the result does not depend on it)."""
+
+    @model_validator(mode="after")
+    def _ranges(self) -> LidarSpec:
+        if self.elevation_max_deg <= self.elevation_min_deg:
+            raise ValueError("elevation_max_deg must be greater than elevation_min_deg")
+        if self.max_range <= self.min_range:
+            raise ValueError("max_range must be greater than min_range")
+        return self
+
+
+class PhotoSpec(_Spec):
+    """Photos rendered by ray casting from rings of cameras around the target object."""
+
+    count: int = Field(default=24, ge=1, le=1000)
+    """Number of photos, split evenly over the rings."""
+    ring_heights: list[float] = Field(default_factory=lambda: [1.0, 1.9], min_length=1)
+    """Camera heights above the floor, m: one ring of cameras per height."""
+    width: int = Field(default=800, ge=16, le=8192)
+    """Image width, pixels."""
+    height: int = Field(default=600, ge=16, le=8192)
+    """Image height, pixels."""
+    hfov_deg: float = Field(default=60.0, gt=5, lt=150)
+    """Horizontal field of view, degrees (square pixels, principal point at the centre)."""
+    distance: float | None = Field(default=None, gt=0)
+    """Horizontal distance of the cameras from the target's centre, m; unset: so the object
+    fills about `fill` of the frame. Cameras are pulled in where a wall is closer."""
+    fill: float = Field(default=0.6, gt=0, le=1)
+    """Share of the frame the object should fill when `distance` is unset."""
+    jitter_m: float = Field(default=0.08, ge=0)
+    """Standard deviation of the random camera position jitter, m."""
+    jitter_deg: float = Field(default=2.0, ge=0)
+    """Standard deviation of the random viewing-direction and roll jitter, degrees."""
+    supersample: int = Field(default=2, ge=1, le=4)
+    """Rays per pixel along each axis (2 → 2×2 anti-aliasing)."""
+    jpeg_quality: int = Field(default=95, ge=1, le=100)
+    """JPEG quality of the written images."""
+    light_direction: Float3 = (0.35, 0.25, 0.9)
+    """Direction towards the key light in the lidar_local frame (normalised internally)."""
+    ambient: float = Field(default=0.4, ge=0, le=1)
+    """Ambient share of the Lambert shading (the rest is the key light plus a weak fill)."""
+    depth_maps: bool = False
+    """Also write depth maps (`depth/IMG_xxxx.png`, 16-bit, millimetres, 0 = no hit)."""
+    object_masks: bool = False
+    """Also write object-id masks (`masks/IMG_xxxx.png`, 16-bit, 65535 = sky)."""
+
+
+class PhotoCloudSpec(_Spec):
+    """The photogrammetry-style cloud ("NeRF/3DGS export" stand-in) in an arbitrary frame."""
+
+    points: int = Field(default=300_000, ge=10)
+    """Number of surface points (before outliers are added)."""
+    crop_radius: float = Field(default=3.5, gt=0)
+    """Keep surface points within this multiple of the target's half-diagonal of its centre
+    (how much backdrop floor and wall the reconstruction covers)."""
+    noise: float = Field(default=0.002, ge=0)
+    """Standard deviation of the Gaussian position noise per axis, as a fraction of the target's
+    bounding-box diagonal."""
+    outlier_fraction: float = Field(default=0.01, ge=0, lt=1)
+    """Extra points scattered uniformly in the crop cube, as a fraction of `points`."""
+    scale_range: tuple[float, float] = (0.2, 5.0)
+    """Range of the scale of `T_lidar_photo` (drawn log-uniformly)."""
+    translation_range: float = Field(default=50.0, ge=0)
+    """Each translation component of `T_lidar_photo` is drawn uniformly in ±this, m."""
+
+    @model_validator(mode="after")
+    def _scale_range(self) -> PhotoCloudSpec:
+        lo, hi = self.scale_range
+        if not (0 < lo <= hi and math.isfinite(hi)):
+            raise ValueError(f"scale_range must satisfy 0 < low <= high, got {self.scale_range}")
+        return self
+
+
+class GeorefSpec(_Spec):
+    """Where the scene sits on Earth (the LiDAR file's coordinates)."""
+
+    offset: tuple[float, float, float] = (500000.0, 5400000.0, 100.0)
+    """Easting, northing and height of the building frame's origin, m (the LAS header offset)."""
+    epsg: int | None = Field(default=32632, gt=0)
+    """EPSG code of the CRS written into the LAS file (needs pyproj); unset writes no CRS."""
+
+
+class SceneSpec(_Spec):
+    """A whole synthetic scene. ``SceneSpec()`` is the demo scene (about 1.7 M LiDAR points
+    and 24 photos of 800×600)."""
+
+    seed: int = Field(default=0, ge=0)
+    """Seed of every random choice (textures, noise, camera jitter, `T_lidar_photo`)."""
+    building: BuildingSpec = Field(default_factory=BuildingSpec)
+    """The room."""
+    objects: list[ObjectSpec] = Field(default_factory=_default_objects)
+    """Objects on the floor; their `object_id` is 1 + their index here."""
+    target_object: str = "statue"
+    """Name of the object the photos are taken of."""
+    texture: TextureSpec = Field(default_factory=TextureSpec)
+    """Procedural surface texture."""
+    lidar: LidarSpec = Field(default_factory=LidarSpec)
+    """The simulated laser scan."""
+    photos: PhotoSpec = Field(default_factory=PhotoSpec)
+    """The rendered photos."""
+    photo_cloud: PhotoCloudSpec = Field(default_factory=PhotoCloudSpec)
+    """The photogrammetry-style cloud."""
+    georef: GeorefSpec = Field(default_factory=GeorefSpec)
+    """Georeferencing of the LiDAR output."""
+
+    @model_validator(mode="after")
+    def _objects_valid(self) -> SceneSpec:
+        names = [o.name for o in self.objects]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"object names must be unique, repeated: {', '.join(dupes)}")
+        if self.target_object not in names:
+            known = ", ".join(names) or "(no objects)"
+            raise ValueError(f"target_object {self.target_object!r} is not an object: {known}")
+        b = self.building
+        for o in self.objects:
+            _check_inside(o, b.length / 2, b.width / 2, b.height)
+        return self
+
+    @property
+    def target_index(self) -> int:
+        """Index of the target object in ``objects`` (its object_id is this + 1)."""
+        return [o.name for o in self.objects].index(self.target_object)
+
+
+def _check_inside(o: ObjectSpec, half_x: float, half_y: float, height: float) -> None:
+    yaw = math.radians(o.yaw_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = o.size[0] / 2, o.size[1] / 2
+    ex = abs(c) * hx + abs(s) * hy
+    ey = abs(s) * hx + abs(c) * hy
+    px, py = o.position
+    if abs(px) + ex > half_x or abs(py) + ey > half_y:
+        raise ValueError(f"object {o.name!r} does not fit inside the room at {o.position}")
+    if o.size[2] >= height:
+        raise ValueError(f"object {o.name!r} is taller than the room")

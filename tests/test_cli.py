@@ -1,0 +1,131 @@
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pipeline_stages  # noqa: F401  registers the test stage
+import pytest
+
+from fusion.cli import build_parser, main
+
+FUSION = [sys.executable, "-m", "fusion.cli"]
+
+
+def test_help_lists_every_command_and_its_options(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--help"])
+    assert exit_info.value.code == 0
+    top = capsys.readouterr().out
+    commands = ["run", "config", "stages", "synth", "info", "convert"]
+    for cmd in commands:
+        assert cmd in top
+    parser = build_parser()
+    for argv in (
+        ["run"],
+        ["config", "show"],
+        ["config", "validate"],
+        ["stages"],
+        ["synth"],
+        ["info"],
+        ["convert"],
+    ):
+        with pytest.raises(SystemExit):
+            main([*argv, "--help"])
+        text = capsys.readouterr().out
+        assert "usage: fusion" in text and "--quiet" in text, argv
+    assert parser.prog == "fusion"
+
+
+def test_run_help_documents_options(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = capsys.readouterr().out
+    assert "--set KEY=VALUE" in text and "override a config field" in text
+    assert "--force" in text and "recompute every stage" in text
+
+
+@pytest.mark.parametrize(
+    ("body", "key"),
+    [
+        ("stages:\n  a: {type: write_lines, cuont: 3}\n", "stages.a.cuont"),
+        ("stages:\n  a: {type: write_lines, count: abc}\n", "stages.a.count"),
+        ("stages:\n  a: {type: write_lines, voxel_size_m: -2}\n", "stages.a.voxel_size_m"),
+    ],
+)
+def test_bad_config_exits_2_with_one_line_and_no_run_dir(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], body: str, key: str
+) -> None:
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(body)
+    out = tmp_path / "run"
+    code = main(["run", str(cfg), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith(f"fusion: error: bad.yaml: {key}: "), err
+    assert "Traceback" not in err[0]
+    assert not out.exists()
+
+
+def test_subprocess_bad_config_has_no_traceback(tmp_path: Path) -> None:
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("stages:\n  s: {type: synht}\n")
+    proc = subprocess.run(
+        [*FUSION, "config", "validate", str(cfg)], capture_output=True, text=True, check=False
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert "stages.s.type: unknown stage type 'synht'" in proc.stderr
+
+
+def test_run_then_cached_and_config_show(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = tmp_path / "ok.yaml"
+    cfg.write_text("name: ok\nstages:\n  a: {type: write_lines}\n")
+    out = tmp_path / "run"
+    assert main(["-q", "run", str(cfg), "--out", str(out), "--set", "a.count=4"]) == 0
+    assert len((out / "a" / "lines.txt").read_text().splitlines()) == 4
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stages"][0]["status"] == "ran"
+    assert main(["-q", "run", str(cfg), "--out", str(out), "--set", "a.count=4"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stages"][0]["status"] == "cached"
+    capsys.readouterr()
+    assert main(["config", "show", str(cfg), "--docs"]) == 0
+    shown = capsys.readouterr().out
+    assert "count: 3" in shown and "How many lines to write." in shown
+    assert main(["stages", "write_lines"]) == 0
+    assert "voxel_size_m" in capsys.readouterr().out
+
+
+def test_info_and_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import numpy as np
+
+    from fusion.io.las import read_las, write_las
+    from fusion.types import Cloud
+
+    c = Cloud(xyz=np.random.default_rng(0).uniform(0, 10, (100, 3)), offset=np.zeros(3))
+    write_las(tmp_path / "a.las", c)
+    assert main(["info", str(tmp_path / "a.las")]) == 0
+    assert json.loads(capsys.readouterr().out)["points"] == 100
+    assert (
+        main(
+            [
+                "-q",
+                "convert",
+                str(tmp_path / "a.las"),
+                str(tmp_path / "b.laz"),
+                "--chunk-points",
+                "30",
+            ]
+        )
+        == 0
+    )
+    np.testing.assert_array_equal(
+        read_las(tmp_path / "b.laz").xyz, read_las(tmp_path / "a.las").xyz
+    )
+    code = main(["info", str(tmp_path / "missing.las")])
+    assert code == 3
+    assert "missing.las: file does not exist" in capsys.readouterr().err
