@@ -75,6 +75,16 @@ class RegistrationFailed(FusionError):
         super().__init__(message)
 
 
+class AlignmentFailed(FusionError):
+    """Axis alignment found no trustworthy building orientation (no walls, low confidence)."""
+
+    exit_code = 4
+
+    def __init__(self, message: str, diagnostics: dict[str, object] | None = None):
+        self.diagnostics = dict(diagnostics or {})
+        super().__init__(message)
+
+
 class StageFailed(FusionError):
     """A pipeline stage could not produce its outputs for a reason other than bad input."""
 
@@ -106,7 +116,7 @@ EXIT_CODES: dict[str, int] = {
     "error": FusionError.exit_code,
     "config": ConfigError.exit_code,
     "input": InputError.exit_code,
-    "registration": RegistrationFailed.exit_code,
+    "registration or alignment failed": RegistrationFailed.exit_code,
     "stage": StageFailed.exit_code,
     "dependency": MissingDependency.exit_code,
     "resource": ResourceError.exit_code,

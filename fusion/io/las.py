@@ -427,3 +427,81 @@ register_reader("las", read_las)
 register_reader("laz", read_las)
 register_writer("las", write_las)
 register_writer("laz", write_las)
+
+
+# --------------------------------------------------------------------------- index-range access
+
+
+def raw_record_dtype(record_length: int) -> np.dtype:
+    """A structured dtype exposing the int32 ``X, Y, Z`` of LAS point records of any format.
+
+    Every LAS point format starts with X, Y, Z as little-endian int32 at bytes 0, 4, 8.
+    """
+    return np.dtype(
+        {"names": ["X", "Y", "Z"], "formats": ["<i4"] * 3, "offsets": [0, 4, 8],
+         "itemsize": record_length}
+    )
+
+
+def read_xyz_range(path: str | os.PathLike[str], start: int, count: int) -> np.ndarray:
+    """The raw integer coordinates of points ``[start, start + count)`` as a (3, n) int32 array
+    (one contiguous row per axis).
+
+    Uncompressed LAS is memory-mapped (only the requested records are touched); LAZ is seeked
+    to the chunk holding ``start`` through its chunk table and decompressed from there.
+    Multiply by the header scale and add the offset for coordinates.
+
+    Raises:
+        InputError: malformed file or a range outside the file's points.
+    """
+    p = Path(path)
+    raw = read_raw_header(p)
+    if start < 0 or count < 0 or start + count > raw.point_count:
+        raise InputError(p, f"point range [{start}, {start + count}) is outside the file's "
+                         f"{raw.point_count} points", field="points")
+    if not raw.compressed:
+        mm = np.memmap(p, dtype=raw_record_dtype(raw.record_length), mode="r",
+                       offset=raw.offset_to_point_data, shape=(raw.point_count,))
+        block = mm[start : start + count]
+        out = np.empty((3, count), dtype=np.int32)
+        out[0] = block["X"]
+        out[1] = block["Y"]
+        out[2] = block["Z"]
+        del mm
+        return out
+    records = read_records_range(p, start, count)
+    return np.stack([records["X"], records["Y"], records["Z"]]).astype(np.int32)
+
+
+def read_records_range(path: str | os.PathLike[str], start: int, count: int) -> np.ndarray:
+    """Points ``[start, start + count)`` as laspy's structured record array (every field).
+
+    Raises:
+        InputError: malformed file, corrupt compressed data, or a range outside the file.
+    """
+    p = Path(path)
+    raw = read_raw_header(p)
+    if start < 0 or count < 0 or start + count > raw.point_count:
+        raise InputError(p, f"point range [{start}, {start + count}) is outside the file's "
+                         f"{raw.point_count} points", field="points")
+    with _open_reader(p) as reader:
+        try:
+            if start:
+                reader.seek(start)
+            points = reader.read_points(count)
+        except _PASS_THROUGH:
+            raise
+        except BaseException as exc:
+            raise InputError(p, f"could not read points [{start}, {start + count}): {exc}",
+                             field="points") from exc
+    if len(points) != count:
+        raise InputError(p, f"expected {count} points from index {start}, read {len(points)}",
+                         field="points")
+    return np.asarray(points.array)
+
+
+def chunk_ranges(point_count: int, chunk_points: int) -> list[tuple[int, int]]:
+    """Split ``point_count`` points into consecutive ``(start, count)`` ranges."""
+    if chunk_points <= 0:
+        raise ValueError(f"chunk_points must be positive, got {chunk_points}")
+    return [(s, min(chunk_points, point_count - s)) for s in range(0, point_count, chunk_points)]

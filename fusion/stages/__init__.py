@@ -1,1 +1,3 @@
 """Built-in pipeline stages; importing this package registers them."""
+
+from fusion.stages import align_axes as _align_axes  # noqa: F401

@@ -1,0 +1,309 @@
+"""Axis alignment of very large LAS/LAZ files: the chunked analysis pass and the rotated write.
+
+Analysis: the file is split into index ranges; each range is analysed by a worker
+(:func:`fusion.align.chunk.analyse_chunk`) with at most ``max_in_flight`` ranges outstanding;
+the small per-chunk histograms are summed here and the peak gives the building's yaw.
+
+Write: the points are streamed through laspy in chunks, rotated about the z axis through a
+pivot (the header's centre by default) so the walls line up with x and y, re-quantised with
+the input's scale, and written with every field, extra dimension and VLR of the input. The
+output is written to a temporary name and renamed when complete; the input is never modified.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import laspy
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.align.chunk import ChunkStats, ChunkTask, YawParams, voxel_units
+from fusion.align.chunk import analyse_chunk as _analyse_chunk
+from fusion.align.histogram import Peak, find_peak, n_bins
+from fusion.atomic import temp_name
+from fusion.errors import AlignmentFailed, InputError
+from fusion.io._las_header import read_raw_header
+from fusion.io.las import _laz_backends, chunk_ranges
+from fusion.parallel import DaskExecutor, LocalExecutor
+from fusion.progress import track
+from fusion.types import Sim3
+
+log = logging.getLogger(__name__)
+FUSION_VLR_USER_ID = "fusion"
+FUSION_VLR_ALIGN_RECORD = 1
+
+
+@dataclass
+class YawEstimate:
+    """The outcome of the analysis pass.
+
+    Attributes:
+        yaw_deg: the walls' horizontal normal angle folded into [0°, 90°).
+        rotation_deg: the rotation about +z (counter-clockwise) that aligns the walls with the
+            axes, in (−45°, 45°].
+        peak: the histogram peak and its confidence figures.
+        hist: (bins,) the merged folded histogram (weights = occupied voxels of planar cells).
+        bin_deg: histogram bin width.
+        points: points read.
+        voxels: occupied voxels (summed over chunks).
+        cells: grid cells with points.
+        wall_cells: planar cells accepted as walls.
+        wall_weight: their total weight.
+        floor_weight: total weight of horizontal planar cells (floors, ceilings).
+        chunks: number of chunks.
+        timings_s: wall time of the pass and summed per-step worker times.
+    """
+
+    yaw_deg: float
+    rotation_deg: float
+    peak: Peak
+    hist: NDArray[np.int64]
+    bin_deg: float
+    points: int
+    voxels: int
+    cells: int
+    wall_cells: int
+    wall_weight: int
+    floor_weight: int
+    chunks: int
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def horizontal_share(self) -> float:
+        """Weight of horizontal planes over that of horizontal plus vertical planes."""
+        total = self.floor_weight + self.wall_weight
+        return self.floor_weight / total if total else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (without the histogram itself)."""
+        p = self.peak
+        return {
+            "yaw_deg": self.yaw_deg,
+            "rotation_deg": self.rotation_deg,
+            "confidence": p.confidence,
+            "share_within_1deg": p.share,
+            "second_peak_deg": None if math.isnan(p.second_angle_deg) else p.second_angle_deg,
+            "second_peak_ratio": p.second_ratio,
+            "prominence": p.prominence,
+            "counts": {
+                "points": self.points,
+                "voxels": self.voxels,
+                "cells": self.cells,
+                "wall_cells": self.wall_cells,
+                "wall_weight": self.wall_weight,
+                "floor_weight": self.floor_weight,
+                "chunks": self.chunks,
+            },
+            "horizontal_share": self.horizontal_share,
+            "bin_deg": self.bin_deg,
+            "timings_s": self.timings_s,
+        }
+
+
+def rotation_for_yaw(yaw_deg: float) -> float:
+    """The rotation about +z (degrees, in (−45°, 45°]) that brings walls at ``yaw_deg`` onto
+    the axes."""
+    r = -yaw_deg % 90.0
+    return r - 90.0 if r > 45.0 else r
+
+
+def _tasks(path: Path, params: YawParams, chunk_points: int) -> list[ChunkTask]:
+    raw = read_raw_header(path)
+    if raw.point_count == 0:
+        raise InputError(path, "the file has no points", field="header.point_count",
+                         expected="at least one point")
+    scale = np.asarray(raw.scale)
+    try:
+        voxel_units(scale, params.voxel_size_m)
+    except ValueError as exc:
+        raise InputError(path, str(exc), field="header.scale") from exc
+    return [
+        ChunkTask(str(path), s, c, raw.scale, params)
+        for s, c in chunk_ranges(raw.point_count, chunk_points)
+    ]
+
+
+def analyse_file(
+    path: str | os.PathLike[str],
+    params: YawParams,
+    executor: LocalExecutor | DaskExecutor,
+    *,
+    chunk_points: int = 2_000_000,
+) -> YawEstimate:
+    """The analysis pass over a whole LAS/LAZ file, in chunks on ``executor``.
+
+    Raises:
+        InputError: malformed file, no points, or a scale that does not divide the voxel.
+        AlignmentFailed: no wall surfaces were found.
+    """
+    p = Path(path)
+    t0 = time.perf_counter()
+    tasks = _tasks(p, params, chunk_points)
+    hist = np.zeros(n_bins(params.bin_deg), np.int64)
+    total = ChunkStats(start=0, count=0)
+    steps: dict[str, float] = {}
+    results = executor.map(_analyse_chunk, tasks, describe=ChunkTask.describe)
+    for stats in track(results, desc="align-axes: analyse", total=len(tasks), unit="chunk"):
+        hist += stats.hist
+        total.count += stats.count
+        total.voxels += stats.voxels
+        total.cells += stats.cells
+        total.wall_cells += stats.wall_cells
+        total.wall_weight += stats.wall_weight
+        total.floor_weight += stats.floor_weight
+        for k, v in stats.timings_s.items():
+            steps[f"worker_{k}"] = steps.get(f"worker_{k}", 0.0) + v
+    wall_s = time.perf_counter() - t0
+    diagnostics = {"points": total.count, "cells": total.cells, "wall_cells": total.wall_cells}
+    if total.wall_weight == 0:
+        raise AlignmentFailed(
+            f"{p}: found no wall surfaces (vertical planar patches) among {total.count} points "
+            f"and {total.cells} cells of {params.cell_voxels * params.voxel_size_m:.2f} m; the "
+            f"cloud may be flat, empty of structure, or not z-up",
+            diagnostics,
+        )
+    peak = find_peak(hist, params.bin_deg)
+    steps["analysis_wall"] = wall_s
+    return YawEstimate(
+        yaw_deg=peak.angle_deg,
+        rotation_deg=rotation_for_yaw(peak.angle_deg),
+        peak=peak,
+        hist=hist,
+        bin_deg=params.bin_deg,
+        points=total.count,
+        voxels=total.voxels,
+        cells=total.cells,
+        wall_cells=total.wall_cells,
+        wall_weight=total.wall_weight,
+        floor_weight=total.floor_weight,
+        chunks=len(tasks),
+        timings_s=steps,
+    )
+
+
+def check_estimate(path: Path, est: YawEstimate, min_confidence: float) -> None:
+    """Refuse a low-confidence yaw; warn when no horizontal surfaces suggest z is not up.
+
+    Raises:
+        AlignmentFailed: confidence below ``min_confidence``, with the figures in the message.
+    """
+    p = est.peak
+    if p.confidence < min_confidence:
+        second = "" if math.isnan(p.second_angle_deg) else (
+            f"; a second peak at {p.second_angle_deg:.2f}° reaches {p.second_ratio:.0%} of the "
+            "main one"
+        )
+        raise AlignmentFailed(
+            f"{path}: no dominant pair of orthogonal wall directions (confidence "
+            f"{p.confidence:.2f} < min_confidence {min_confidence:.2f}: only {p.share:.0%} of "
+            f"the wall normals lie within ±1° of the peak at {p.angle_deg:.2f}°{second}); the "
+            f"building may be round or not Manhattan-aligned, so it is not rotated",
+            est.to_dict(),
+        )
+    if est.horizontal_share < 0.02:
+        log.warning(
+            "%s: almost no horizontal surfaces (floor/ceiling) found (%.1f%% of planar weight):"
+            " is z up?", path, 100 * est.horizontal_share,
+        )
+
+
+def header_centre(path: Path) -> NDArray[np.float64]:
+    """(3,) centre of the LAS header's bounding box."""
+    with laspy.open(path) as r:
+        return (np.asarray(r.header.mins) + np.asarray(r.header.maxs)) / 2.0
+
+
+def write_rotated(
+    src: str | os.PathLike[str],
+    dst: str | os.PathLike[str],
+    T_out_in: Sim3,
+    *,
+    chunk_points: int = 2_000_000,
+    metadata: dict[str, Any] | None = None,
+) -> int:
+    """Stream ``src`` through ``T_out_in`` (a rotation about z) into ``dst``, atomically.
+
+    Every field, extra dimension and VLR of the input is kept; the scale is kept; the offset is
+    kept when the rotated coordinates still fit int32, otherwise moved to the rotated data's
+    minimum. ``metadata`` is stored as JSON in a ``fusion`` VLR. Returns the points written.
+
+    Raises:
+        InputError: unreadable input.
+    """
+    src_p, dst_p = Path(src), Path(dst)
+    if src_p.resolve() == dst_p.resolve():
+        raise InputError(src_p, "output would overwrite the input; inputs are never modified")
+    read_raw_header(src_p)
+    tmp = temp_name(dst_p)
+    dst_p.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with laspy.open(src_p, laz_backend=_laz_backends()) as reader:
+            header = _output_header(reader.header, T_out_in, metadata)
+            compress = dst_p.suffix.lower() == ".laz"
+            written = 0
+            with laspy.open(tmp, mode="w", header=header, do_compress=compress,
+                            laz_backend=_laz_backends() if compress else None) as writer:
+                n_chunks = math.ceil(reader.header.point_count / chunk_points)
+                chunks = reader.chunk_iterator(chunk_points)
+                for points in track(chunks, desc="align-axes: write", total=n_chunks,
+                                    unit="chunk"):
+                    _rotate_records(points, reader.header, header, T_out_in)
+                    writer.write_points(points)
+                    written += len(points)
+        os.replace(tmp, dst_p)
+    except BaseException as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, (InputError, KeyboardInterrupt, SystemExit)):
+            raise
+        if isinstance(exc, Exception) or type(exc).__name__ == "PanicException":
+            raise InputError(src_p, f"could not stream the points: {exc}", field="points") from exc
+        raise
+    return written
+
+
+def _output_header(
+    h_in: laspy.LasHeader, T: Sim3, metadata: dict[str, Any] | None
+) -> laspy.LasHeader:
+    h = copy.deepcopy(h_in)
+    corners = np.array([[x, y, 0.0] for x in (h_in.mins[0], h_in.maxs[0])
+                        for y in (h_in.mins[1], h_in.maxs[1])])
+    rotated = T.apply(corners)
+    lo, hi = rotated.min(axis=0), rotated.max(axis=0)
+    limit = np.iinfo(np.int32).max * np.asarray(h_in.scales[:2]) * 0.99
+    offsets = np.asarray(h_in.offsets, dtype=np.float64).copy()
+    for k in range(2):
+        if max(abs(lo[k] - offsets[k]), abs(hi[k] - offsets[k])) > limit[k]:
+            offsets[k] = math.floor(lo[k])
+    h.offsets = offsets
+    stale = [v for v in h.vlrs
+             if v.user_id == FUSION_VLR_USER_ID and v.record_id == FUSION_VLR_ALIGN_RECORD]
+    for v in stale:
+        h.vlrs.remove(v)
+    if metadata is not None:
+        h.vlrs.append(laspy.VLR(user_id=FUSION_VLR_USER_ID, record_id=FUSION_VLR_ALIGN_RECORD,
+                                description="fusion align-axes",
+                                record_data=json.dumps(metadata).encode()))
+    return h
+
+
+def _rotate_records(
+    points: laspy.ScaleAwarePointRecord, h_in: laspy.LasHeader, h_out: laspy.LasHeader, T: Sim3
+) -> None:
+    sx, sy = float(h_in.scales[0]), float(h_in.scales[1])
+    x = np.asarray(points.array["X"], dtype=np.float64) * sx + float(h_in.offsets[0])
+    y = np.asarray(points.array["Y"], dtype=np.float64) * sy + float(h_in.offsets[1])
+    R, t = T.R, T.t
+    xr = R[0, 0] * x + R[0, 1] * y + t[0]
+    yr = R[1, 0] * x + R[1, 1] * y + t[1]
+    points.array["X"] = np.round((xr - float(h_out.offsets[0])) / sx).astype(np.int32)
+    points.array["Y"] = np.round((yr - float(h_out.offsets[1])) / sy).astype(np.int32)
+    points.offsets = h_out.offsets
