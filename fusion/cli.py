@@ -192,13 +192,13 @@ def _cmd_align_axes(args: argparse.Namespace) -> int:
     from fusion.parallel import make_executor
 
     src = Path(args.input)
+    if args.output is None and not args.analyse_only:
+        raise ConfigError("give an OUTPUT file, or --analyse-only to only estimate the yaw")
     dst = None if args.analyse_only else Path(args.output)
     if dst is None and args.output is None:
         side = src.parent
     else:
         side = Path(args.output).parent
-    if dst is not None and dst.suffix.lower() not in (".las", ".laz"):
-        raise ConfigError(f"output {dst} must end in .las or .laz")
     executor_cfg = ExecutorConfig(type=args.executor, workers=args.workers,
                                   max_in_flight=args.max_in_flight, address=args.address)
     params = YawParams(voxel_size_m=args.voxel_size, sample_step=args.sample_step)
@@ -304,8 +304,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("align-axes", _cmd_align_axes, "Rotate a LAS/LAZ building scan onto the building's "
             "axes: chunked analysis of the wall-normal yaw histogram, then a streamed write. "
             "Writes yaw.json and yaw_histogram.png beside the output.")
-    p.add_argument("input", help="input LAS/LAZ (never modified)")
-    p.add_argument("output", nargs="?", help="output LAS/LAZ (omit with --analyse-only)")
+    p.add_argument("input", help="input LAS/LAZ, streamed (or a smaller PLY/PCD/E57 read whole);"
+                   " never modified")
+    p.add_argument("output", nargs="?", help="output cloud (omit with --analyse-only)")
     p.add_argument("--chunk-points", type=int, default=2_000_000, help="points per chunk")
     p.add_argument("--workers", type=int, default=2, help="worker processes (local executor)")
     p.add_argument("--max-in-flight", type=int, default=4, help="most chunks queued or running")

@@ -18,6 +18,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ import laspy
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.align.chunk import ChunkStats, ChunkTask, YawParams, voxel_units
+from fusion.align.chunk import ChunkStats, ChunkTask, YawParams, analyse_xyz_int, voxel_units
 from fusion.align.chunk import analyse_chunk as _analyse_chunk
 from fusion.align.histogram import Peak, find_peak, n_bins
 from fusion.atomic import temp_name
@@ -148,11 +149,49 @@ def analyse_file(
     p = Path(path)
     t0 = time.perf_counter()
     tasks = _tasks(p, params, chunk_points)
+    results = executor.map(_analyse_chunk, tasks, describe=ChunkTask.describe)
+    return _estimate(p, results, len(tasks), params, t0)
+
+
+def analyse_cloud(
+    cloud_xyz: NDArray[np.float64], params: YawParams, *, name: str = "cloud",
+    chunk_points: int = 2_000_000, quantum_m: float = 0.001,
+) -> YawEstimate:
+    """The analysis of an in-memory (n, 3) cloud (e.g. read from PLY/PCD), in this process.
+
+    Coordinates are quantised to ``quantum_m`` (1 mm) like a LAS file; non-finite points are
+    dropped.
+
+    Raises:
+        InputError: no finite points, or an extent too large for 32-bit integers.
+        AlignmentFailed: no wall surfaces were found.
+    """
+    t0 = time.perf_counter()
+    finite = np.all(np.isfinite(cloud_xyz), axis=1)
+    xyz = cloud_xyz[finite]
+    if len(xyz) == 0:
+        raise InputError(name, f"no finite points (of {len(cloud_xyz)})", field="points.xyz",
+                         expected="finite coordinates")
+    q = np.round((xyz - xyz.min(axis=0)) / quantum_m)
+    if q.max() >= np.iinfo(np.int32).max:
+        raise InputError(name, "extent too large for 1 mm integer coordinates", field="points")
+    xyz_int = np.ascontiguousarray(q.astype(np.int32).T)
+    scale = np.full(3, quantum_m)
+    ranges = chunk_ranges(xyz_int.shape[1], chunk_points)
+    stats = (
+        analyse_xyz_int(np.ascontiguousarray(xyz_int[:, s : s + c]), scale, params, s)
+        for s, c in ranges
+    )
+    return _estimate(Path(name), stats, len(ranges), params, t0)
+
+
+def _estimate(
+    p: Path, results: Iterable[ChunkStats], n_tasks: int, params: YawParams, t0: float
+) -> YawEstimate:
     hist = np.zeros(n_bins(params.bin_deg), np.int64)
     total = ChunkStats(start=0, count=0)
     steps: dict[str, float] = {}
-    results = executor.map(_analyse_chunk, tasks, describe=ChunkTask.describe)
-    for stats in track(results, desc="align-axes: analyse", total=len(tasks), unit="chunk"):
+    for stats in track(results, desc="align-axes: analyse", total=n_tasks, unit="chunk"):
         hist += stats.hist
         total.count += stats.count
         total.voxels += stats.voxels
@@ -185,7 +224,7 @@ def analyse_file(
         wall_cells=total.wall_cells,
         wall_weight=total.wall_weight,
         floor_weight=total.floor_weight,
-        chunks=len(tasks),
+        chunks=n_tasks,
         timings_s=steps,
     )
 

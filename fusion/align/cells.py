@@ -68,11 +68,14 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
     cu = vu * cell_voxels
     if 3 * cu * cu >= 2**31:
         raise ValueError(f"a cell of {cu} file units is too large for int32 moments")
+    # The grid starts half a cell below the data: a plane at the data's minimum (the floor, an
+    # outer wall of an axis-aligned building) then crosses cells through their centres.
+    half = cu // 2
     sb = (cell_voxels - 1).bit_length()  # bits of the voxel index inside a cell, per axis
     wb = max(1, (vu - 1).bit_length())  # bits of the offset inside a voxel, per axis
     cells = []
     for k in range(3):
-        rel = xyz_int[k] - xyz_int[k].min()
+        rel = xyz_int[k] - (xyz_int[k].min() - half)
         cells.append(rel // cu)
     cb = [_bits(int(c.max(initial=0))) for c in cells]
     if sum(cb) + 3 * (sb + wb) > 63:
@@ -82,7 +85,7 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
     key = np.zeros(n, dtype=np.int64)
     shift = low + cb[1] + cb[2]
     for k in range(3):
-        rel = xyz_int[k] - xyz_int[k].min()
+        rel = xyz_int[k] - (xyz_int[k].min() - half)
         r = rel - cells[k] * cu
         v = r // vu
         key |= cells[k].astype(np.int64) << shift
@@ -131,7 +134,8 @@ def _moments(
 def _cell_moments_wide(xyz_int: NDArray[np.int32], vu: int, cell_voxels: int) -> CellMoments:
     """Slower path for chunks too wide to pack into one int64: lexicographic argsort."""
     cu = vu * cell_voxels
-    rel = [(xyz_int[k] - xyz_int[k].min()).astype(np.int64) for k in range(3)]
+    half = cu // 2
+    rel = [(xyz_int[k] - (xyz_int[k].min() - half)).astype(np.int64) for k in range(3)]
     cidx = [r // cu for r in rel]
     vidx = [(r - c * cu) // vu for r, c in zip(rel, cidx, strict=True)]
     order = np.lexsort((vidx[2], vidx[1], vidx[0], cidx[2], cidx[1], cidx[0]))

@@ -12,6 +12,7 @@ import numpy as np
 
 from fusion.align.axes import (
     YawEstimate,
+    analyse_cloud,
     analyse_file,
     check_estimate,
     header_centre,
@@ -21,6 +22,7 @@ from fusion.align.chunk import YawParams
 from fusion.align.plot import plot_yaw_histogram
 from fusion.atomic import write_json_atomic
 from fusion.errors import InputError
+from fusion.io import read_cloud, write_cloud
 from fusion.parallel import DaskExecutor, LocalExecutor
 from fusion.types import Sim3
 
@@ -66,8 +68,17 @@ def align_axes(
     side = Path(side_dir)
     side.mkdir(parents=True, exist_ok=True)
     params = params or YawParams()
-    est = analyse_file(src_p, params, executor, chunk_points=chunk_points)
-    centre = np.asarray(pivot, dtype=np.float64) if pivot is not None else header_centre(src_p)
+    is_las = src_p.suffix.lower() in (".las", ".laz")
+    cloud = None
+    if is_las:
+        est = analyse_file(src_p, params, executor, chunk_points=chunk_points)
+        centre = header_centre(src_p) if pivot is None else np.asarray(pivot, dtype=np.float64)
+    else:  # a smaller cloud in another format: read whole, analysed in this process
+        cloud = read_cloud(src_p)
+        est = analyse_cloud(cloud.xyz, params, name=str(src_p), chunk_points=chunk_points)
+        finite = cloud.xyz[np.all(np.isfinite(cloud.xyz), axis=1)]
+        box_centre = (finite.min(axis=0) + finite.max(axis=0)) / 2
+        centre = box_centre if pivot is None else np.asarray(pivot, dtype=np.float64)
     T = Sim3.from_yaw(np.radians(est.rotation_deg), centre)
     report: dict[str, Any] = {
         "input": str(src_p),
@@ -88,7 +99,11 @@ def align_axes(
         meta = {"yaw_deg": est.yaw_deg, "rotation_deg": est.rotation_deg,
                 "pivot": centre.tolist(), "T_aligned_input": T.matrix.tolist(),
                 "confidence": est.peak.confidence}
-        written = write_rotated(src_p, dst, T, chunk_points=chunk_points, metadata=meta)
+        if cloud is None:
+            written = write_rotated(src_p, dst, T, chunk_points=chunk_points, metadata=meta)
+        else:
+            write_cloud(dst, cloud.transformed(T))
+            written = len(cloud)
         report["timings_s"]["write_wall"] = time.perf_counter() - t0
         report["points_written"] = written
         out = Path(dst)

@@ -20,6 +20,7 @@ import numpy as np
 
 from fusion.errors import InputError, MissingDependency
 from fusion.io._registry import register_reader
+from fusion.io.colmap import rotation_from_quaternion
 from fusion.io.ply import to_uint8_colour
 from fusion.types import F64, U8, Cloud
 
@@ -29,22 +30,6 @@ _CARTESIAN = ("cartesianX", "cartesianY", "cartesianZ")
 _SPHERICAL = ("sphericalRange", "sphericalAzimuth", "sphericalElevation")
 _COLOURS = ("colorRed", "colorGreen", "colorBlue")
 _NORMALS = ("nor:normalX", "nor:normalY", "nor:normalZ")
-
-
-def _rotation_from_quaternion(w: float, x: float, y: float, z: float) -> F64:
-    """(3, 3) rotation of the quaternion ``w + xi + yj + zk`` (normalised first)."""
-    q = np.array([w, x, y, z], dtype=np.float64)
-    norm = np.linalg.norm(q)
-    if not np.isfinite(norm) or norm == 0:
-        raise ValueError(f"degenerate quaternion {q.tolist()}")
-    w, x, y, z = q / norm
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def read_e57(path: str | os.PathLike[str]) -> Cloud:
@@ -130,7 +115,8 @@ def _scan_pose(node: Any) -> tuple[F64, F64]:
         pose = node["pose"]
         if pose.isDefined("rotation"):
             rot = pose["rotation"]
-            R = _rotation_from_quaternion(*(float(rot[k].value()) for k in "wxyz"))
+            w, x, y, z = (float(rot[k].value()) for k in "wxyz")
+            R = rotation_from_quaternion((w, x, y, z))
         if pose.isDefined("translation"):
             tr = pose["translation"]
             t = np.array([float(tr[k].value()) for k in "xyz"])

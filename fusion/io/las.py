@@ -75,13 +75,24 @@ class LasInfo:
     extra_dims: tuple[str, ...]
 
 
-def _open_reader(path: Path) -> laspy.LasReader:
-    """Open with laspy after the strict header check (which laspy's own parsing lacks)."""
+def _open_reader(
+    path: Path,
+    selection: laspy.DecompressionSelection | None = None,
+    backends: tuple[laspy.LazBackend, ...] | None = None,
+) -> laspy.LasReader:
+    """Open with laspy after the strict header check (which laspy's own parsing lacks).
+
+    ``selection`` limits LAZ decompression to some fields (LAS 1.4 point formats 6–10 store
+    fields in separately compressed layers, so skipping them saves most of the work).
+    """
     if not path.exists():
         raise InputError(path, "file does not exist")
     read_raw_header(path)
+    kwargs: dict[str, Any] = {}
+    if selection is not None:
+        kwargs["decompression_selection"] = selection
     try:
-        return laspy.open(path, mode="r", laz_backend=_laz_backends())
+        return laspy.open(path, mode="r", laz_backend=backends or _laz_backends(), **kwargs)
     except _PASS_THROUGH:
         raise
     except BaseException as exc:  # lazrs raises a Rust PanicException (a BaseException)
@@ -469,12 +480,23 @@ def read_xyz_range(path: str | os.PathLike[str], start: int, count: int) -> np.n
         out[2] = block["Z"]
         del mm
         return out
-    records = read_records_range(p, start, count)
+    xyz_only = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z
+    # One decompression thread per worker: the executor already runs one worker per core.
+    records = read_records_range(p, start, count, selection=xyz_only,
+                                 backends=(laspy.LazBackend.Lazrs,))
     return np.stack([records["X"], records["Y"], records["Z"]]).astype(np.int32)
 
 
-def read_records_range(path: str | os.PathLike[str], start: int, count: int) -> np.ndarray:
-    """Points ``[start, start + count)`` as laspy's structured record array (every field).
+def read_records_range(
+    path: str | os.PathLike[str],
+    start: int,
+    count: int,
+    *,
+    selection: laspy.DecompressionSelection | None = None,
+    backends: tuple[laspy.LazBackend, ...] | None = None,
+) -> np.ndarray:
+    """Points ``[start, start + count)`` as laspy's structured record array (every field;
+    with a LAZ ``selection``, fields outside it are left zero).
 
     Raises:
         InputError: malformed file, corrupt compressed data, or a range outside the file.
@@ -484,7 +506,7 @@ def read_records_range(path: str | os.PathLike[str], start: int, count: int) -> 
     if start < 0 or count < 0 or start + count > raw.point_count:
         raise InputError(p, f"point range [{start}, {start + count}) is outside the file's "
                          f"{raw.point_count} points", field="points")
-    with _open_reader(p) as reader:
+    with _open_reader(p, selection, backends) as reader:
         try:
             if start:
                 reader.seek(start)

@@ -366,8 +366,10 @@ def _read_compressed(path: Path, f: IO[bytes], header: PcdHeader, size: int) -> 
     return columns
 
 
+_TEXT_TYPES = {"F": np.float64, "I": np.int64, "U": np.uint64}
+
+
 def _read_ascii(path: Path, f: IO[bytes], header: PcdHeader) -> list[np.ndarray]:
-    n_values = sum(fld.count for fld in header.fields)
     if header.points == 0:
         return [
             np.empty((0, fld.count) if fld.count > 1 else 0, fld.dtype) for fld in header.fields
@@ -378,31 +380,37 @@ def _read_ascii(path: Path, f: IO[bytes], header: PcdHeader) -> list[np.ndarray]
         raise InputError(path, f"ASCII body has a non-ASCII byte at {exc.start}") from exc
     if "," in text:
         text = text.replace(",", " ")
-    try:
-        values = np.loadtxt(
-            io.StringIO(text), dtype=np.float64, comments=None, ndmin=2, max_rows=header.points
-        )
-    except ValueError as exc:
-        raise InputError(path, f"bad ASCII point record: {exc}", field="DATA") from exc
-    if values.shape[0] < header.points:
+    n_values = sum(fld.count for fld in header.fields)
+    first = next((line.split() for line in text.splitlines() if line.strip()), [])
+    if len(first) != n_values:
         raise InputError(
             path,
-            f"header declares {header.points} points but the body holds {values.shape[0]} lines",
-            field="header.POINTS",
-        )
-    if values.shape[1] != n_values:
-        raise InputError(
-            path,
-            f"point lines have {values.shape[1]} values",
+            f"point lines have {len(first)} values",
             field="DATA",
             expected=f"{n_values} values per line (the sum of COUNT)",
         )
+    # Integers are parsed as integers (exact beyond 2**53), floats as float64.
+    text_dtype = [
+        (f"c{i}_{k}", _TEXT_TYPES[fld.type])
+        for i, fld in enumerate(header.fields)
+        for k in range(fld.count)
+    ]
+    try:
+        values = np.loadtxt(
+            io.StringIO(text), dtype=text_dtype, comments=None, ndmin=1, max_rows=header.points
+        )
+    except ValueError as exc:
+        raise InputError(path, f"bad ASCII point record: {exc}", field="DATA") from exc
+    if len(values) < header.points:
+        raise InputError(
+            path,
+            f"header declares {header.points} points but the body holds {len(values)} lines",
+            field="header.POINTS",
+        )
     columns = []
-    col = 0
-    for fld in header.fields:
-        block = values[:, col : col + fld.count]
-        col += fld.count
-        columns.append(_ascii_column(fld, block if fld.count > 1 else block[:, 0]))
+    for i, fld in enumerate(header.fields):
+        parts = [values[f"c{i}_{k}"] for k in range(fld.count)]
+        columns.append(_ascii_column(fld, np.column_stack(parts) if fld.count > 1 else parts[0]))
     return columns
 
 

@@ -544,6 +544,8 @@ def to_uint8_colour(channels: Sequence[np.ndarray]) -> U8:
     clipped to 0..255.
     """
     arr = np.column_stack([np.asarray(c) for c in channels])
+    if arr.dtype == np.uint8:
+        return arr
     if arr.dtype.kind == "f":
         vals = arr.astype(np.float64)
         finite = vals[np.isfinite(vals)]

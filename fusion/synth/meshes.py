@@ -266,8 +266,9 @@ def _building_parts(b: BuildingSpec, R: F64) -> list[Part]:
         v, t = _merge(meshes)
         return Part(name, material, 0, cls, v @ R.T, t)
 
-    parts = [part("floor", "floor", CLASS_GROUND, [box_mesh((-X, -Y, -b.floor_thickness),
-                                                            (X, Y, 0.0))])]
+    parts = [
+        part("floor", "floor", CLASS_GROUND, [box_mesh((-X, -Y, -b.floor_thickness), (X, Y, 0.0))])
+    ]
     ground = _ground_boxes(b)
     if ground:
         parts.append(part("ground", "ground", CLASS_GROUND, ground))
@@ -293,42 +294,44 @@ def _walls_truth(b: BuildingSpec) -> list[WallTruth]:
 
 
 def _bench(size: F64) -> list[tuple[str, str, list[Mesh]]]:
-    l, w, h = size
+    length, w, h = size
     seat_t = min(0.06, 0.2 * h)
-    leg_t = min(0.06, 0.05 * l)
-    inset = min(0.2, 0.1 * l)
+    leg_t = min(0.06, 0.05 * length)
+    inset = min(0.2, 0.1 * length)
     leg_w = 0.85 * w
-    seat = box_mesh((-l / 2, -w / 2, h - seat_t), (l / 2, w / 2, h))
+    seat = box_mesh((-length / 2, -w / 2, h - seat_t), (length / 2, w / 2, h))
     legs = [
         box_mesh((x - leg_t / 2, -leg_w / 2, 0.0), (x + leg_t / 2, leg_w / 2, h - seat_t))
-        for x in (-l / 2 + inset, l / 2 - inset)
+        for x in (-length / 2 + inset, length / 2 - inset)
     ]
     bar_h = 0.12 * h
     bar = box_mesh(
-        (-l / 2 + inset, -0.05 * w, 0.3 * h), (l / 2 - inset, 0.05 * w, 0.3 * h + bar_h)
+        (-length / 2 + inset, -0.05 * w, 0.3 * h), (length / 2 - inset, 0.05 * w, 0.3 * h + bar_h)
     )
     return [("seat", "wood", [seat]), ("legs", "metal", [*legs, bar])]
 
 
 def _statue(size: F64) -> list[tuple[str, str, list[Mesh]]]:
-    l, w, h = size
+    length, w, h = size
     plinth_h = 0.18 * h
-    plinth = box_mesh((-l / 2, -w / 2, 0.0), (l / 2, w / 2, plinth_h))
-    head_r = min(0.12 * h, 0.3 * min(l, w))
-    torso = ellipsoid_mesh((0.0, 0.0, plinth_h + 0.27 * h), (0.3 * l, 0.36 * w, 0.27 * h))
+    plinth = box_mesh((-length / 2, -w / 2, 0.0), (length / 2, w / 2, plinth_h))
+    head_r = min(0.12 * h, 0.3 * min(length, w))
+    torso = ellipsoid_mesh((0.0, 0.0, plinth_h + 0.27 * h), (0.3 * length, 0.36 * w, 0.27 * h))
     neck_bottom = plinth_h + 0.5 * h
     neck = cylinder_mesh((0.0, 0.0, neck_bottom), 0.35 * head_r, h - head_r - neck_bottom)
-    head = ellipsoid_mesh((0.04 * l, 0.0, h - head_r), (head_r, head_r * 0.9, head_r))
-    arm = ellipsoid_mesh((0.24 * l, -0.26 * w, 0.5 * h), (0.22 * l, 0.09 * w, 0.08 * h))
-    raised = ellipsoid_mesh((-0.16 * l, 0.3 * w, 0.66 * h), (0.09 * l, 0.1 * w, 0.17 * h))
-    book = box_mesh((0.3 * l, -0.42 * w, 0.52 * h), (0.45 * l, -0.12 * w, 0.6 * h))
-    return [("plinth", "stone", [plinth]), ("figure", "bronze", [torso, neck, head, arm, raised,
-                                                                   book])]
+    head = ellipsoid_mesh((0.04 * length, 0.0, h - head_r), (head_r, head_r * 0.9, head_r))
+    arm = ellipsoid_mesh((0.24 * length, -0.26 * w, 0.5 * h), (0.22 * length, 0.09 * w, 0.08 * h))
+    raised = ellipsoid_mesh((-0.16 * length, 0.3 * w, 0.66 * h), (0.09 * length, 0.1 * w, 0.17 * h))
+    book = box_mesh((0.3 * length, -0.42 * w, 0.52 * h), (0.45 * length, -0.12 * w, 0.6 * h))
+    return [
+        ("plinth", "stone", [plinth]),
+        ("figure", "bronze", [torso, neck, head, arm, raised, book]),
+    ]
 
 
 def _box(size: F64) -> list[tuple[str, str, list[Mesh]]]:
-    l, w, h = size
-    return [("box", "crate", [box_mesh((-l / 2, -w / 2, 0.0), (l / 2, w / 2, h))])]
+    length, w, h = size
+    return [("box", "crate", [box_mesh((-length / 2, -w / 2, 0.0), (length / 2, w / 2, h))])]
 
 
 _SHAPES = {"bench": _bench, "statue": _statue, "box": _box}
@@ -345,8 +348,9 @@ def _object_parts(o: ObjectSpec, object_id: int, R_lb: F64) -> tuple[list[Part],
     for suffix, material, meshes in _SHAPES[o.type](size):
         v, tri = _merge(meshes)
         all_v.append(v)
-        parts.append(Part(f"{o.name}/{suffix}", material, object_id, CLASS_OBJECT,
-                          v @ R.T + t, tri))
+        parts.append(
+            Part(f"{o.name}/{suffix}", material, object_id, CLASS_OBJECT, v @ R.T + t, tri)
+        )
     v_obj = np.concatenate(all_v)
     lo, hi = v_obj.min(axis=0), v_obj.max(axis=0)
     yaw = math.degrees(math.atan2(R[1, 0], R[0, 0])) % 360.0

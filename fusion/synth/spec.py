@@ -16,18 +16,22 @@ Frames used by the spec:
 
 from __future__ import annotations
 
+import itertools
 import math
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Float3 = tuple[float, float, float]
+PositiveFloat = Annotated[float, Field(gt=0)]
 
 
 class _Spec(BaseModel):
     """Base of every spec model: unknown keys are errors, attribute docstrings become help."""
 
-    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True)
+    model_config = ConfigDict(
+        extra="forbid", use_attribute_docstrings=True, validate_default=True, allow_inf_nan=False
+    )
 
 
 class OpeningSpec(_Spec):
@@ -106,7 +110,7 @@ class BuildingSpec(_Spec):
                 for o in self.openings
                 if o.wall == wall
             )
-            for (_, end), (start, _) in zip(spans, spans[1:]):
+            for (_, end), (start, _) in itertools.pairwise(spans):
                 if start < end + 0.05:
                     raise ValueError(f"two openings on the {wall} wall overlap")
         return self
@@ -120,7 +124,7 @@ class ObjectSpec(_Spec):
     type: Literal["bench", "statue", "box"] = "box"
     """Shape: `bench` (seat slab on two panel legs and a stretcher), `statue` (plinth, torso,
     head and arms from boxes, ellipsoids and a cylinder) or `box`."""
-    size: Float3 = (0.6, 0.6, 0.6)
+    size: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (0.6, 0.6, 0.6)
     """Length × width × height of the object's bounding box, m (a bench's length is its seat's
     length, its height the seat's top)."""
     position: tuple[float, float] = (0.0, 0.0)
@@ -128,21 +132,18 @@ class ObjectSpec(_Spec):
     yaw_deg: float = 0.0
     """Rotation of the object about the vertical relative to the building, degrees."""
 
-    @model_validator(mode="after")
-    def _positive_size(self) -> ObjectSpec:
-        if not all(math.isfinite(s) and s > 0 for s in self.size):
-            raise ValueError(f"size must be three positive lengths in metres, got {self.size}")
-        return self
-
 
 def _default_objects() -> list[ObjectSpec]:
     return [
-        ObjectSpec(name="bench", type="bench", size=(2.0, 0.45, 0.45), position=(-3.0, 2.3),
-                   yaw_deg=8.0),
-        ObjectSpec(name="statue", type="statue", size=(0.8, 0.6, 1.8), position=(1.5, -0.5),
-                   yaw_deg=-25.0),
-        ObjectSpec(name="crate", type="box", size=(0.6, 0.5, 0.7), position=(4.6, 2.6),
-                   yaw_deg=35.0),
+        ObjectSpec(
+            name="bench", type="bench", size=(2.0, 0.45, 0.45), position=(-3.0, 2.3), yaw_deg=8.0
+        ),
+        ObjectSpec(
+            name="statue", type="statue", size=(0.8, 0.6, 1.8), position=(1.5, -0.5), yaw_deg=-40.0
+        ),
+        ObjectSpec(
+            name="crate", type="box", size=(0.6, 0.5, 0.7), position=(4.6, 2.6), yaw_deg=35.0
+        ),
     ]
 
 
@@ -171,7 +172,7 @@ class StationSpec(_Spec):
 def _default_stations() -> list[StationSpec]:
     return [
         StationSpec(position=(-4.0, -2.4, 1.5)),
-        StationSpec(position=(0.0, 2.8, 1.7)),
+        StationSpec(position=(-0.5, 2.0, 1.7)),
         StationSpec(position=(4.0, -2.5, 1.4)),
     ]
 
@@ -183,7 +184,7 @@ class LidarSpec(_Spec):
     """Output file type: `laz` (compressed) or `las`."""
     stations: list[StationSpec] = Field(default_factory=_default_stations, min_length=1)
     """Scanner stations; points carry their index as `scanner_id` (0-based)."""
-    angular_resolution_deg: float = Field(default=0.3, gt=0, le=10)
+    angular_resolution_deg: float = Field(default=0.25, gt=0, le=10)
     """Angular step between neighbouring rays in azimuth and elevation, degrees."""
     target_points: int | None = Field(default=None, gt=0)
     """If set, choose the angular resolution so the whole scan has about this many points
@@ -230,7 +231,7 @@ class PhotoSpec(_Spec):
     distance: float | None = Field(default=None, gt=0)
     """Horizontal distance of the cameras from the target's centre, m; unset: so the object
     fills about `fill` of the frame. Cameras are pulled in where a wall is closer."""
-    fill: float = Field(default=0.6, gt=0, le=1)
+    fill: float = Field(default=0.7, gt=0, le=1)
     """Share of the frame the object should fill when `distance` is unset."""
     jitter_m: float = Field(default=0.08, ge=0)
     """Standard deviation of the random camera position jitter, m."""
@@ -286,13 +287,13 @@ class GeorefSpec(_Spec):
 
 
 class SceneSpec(_Spec):
-    """A whole synthetic scene. ``SceneSpec()`` is the demo scene (about 1.7 M LiDAR points
-    and 24 photos of 800×600)."""
+    """A whole synthetic scene. ``SceneSpec()`` is the demo scene (about 2.5 M LiDAR points
+    from 3 stations and 24 photos of 800×600; about 32 s to generate on 2 cores)."""
 
     seed: int = Field(default=0, ge=0)
     """Seed of every random choice (textures, noise, camera jitter, `T_lidar_photo`)."""
     building: BuildingSpec = Field(default_factory=BuildingSpec)
-    """The room."""
+    """The room: size, walls, openings, ceiling and yaw."""
     objects: list[ObjectSpec] = Field(default_factory=_default_objects)
     """Objects on the floor; their `object_id` is 1 + their index here."""
     target_object: str = "statue"
@@ -320,6 +321,16 @@ class SceneSpec(_Spec):
         b = self.building
         for o in self.objects:
             _check_inside(o, b.length / 2, b.width / 2, b.height)
+        for i, st in enumerate(self.lidar.stations):
+            where = _solid_at(self, st.position)
+            if where:
+                raise ValueError(f"lidar.stations[{i}] at {st.position} is inside {where}")
+        for h in self.photos.ring_heights:
+            if not 0 < h < b.height:
+                raise ValueError(
+                    f"photos.ring_heights: {h} m is not between the floor and the ceiling "
+                    f"(0..{b.height} m)"
+                )
         return self
 
     @property
@@ -339,3 +350,27 @@ def _check_inside(o: ObjectSpec, half_x: float, half_y: float, height: float) ->
         raise ValueError(f"object {o.name!r} does not fit inside the room at {o.position}")
     if o.size[2] >= height:
         raise ValueError(f"object {o.name!r} is taller than the room")
+
+
+def _solid_at(spec: SceneSpec, position: Float3) -> str | None:
+    """What solid (a wall, a slab, an object) the building-frame point is inside, if any."""
+    b = spec.building
+    x, y, z = position
+    X, Y = b.length / 2 + b.wall_thickness, b.width / 2 + b.wall_thickness
+    in_footprint = abs(x) < X and abs(y) < Y
+    in_room = abs(x) < b.length / 2 and abs(y) < b.width / 2
+    on_ground = abs(x) < X + b.ground_margin and abs(y) < Y + b.ground_margin
+    if z <= 0 and on_ground:
+        return "the ground"
+    if in_footprint and not in_room and z < b.height:
+        return "a wall"
+    if in_footprint and b.ceiling and b.height <= z <= b.height + b.ceiling_thickness:
+        return "the ceiling"
+    for o in spec.objects:
+        yaw = math.radians(o.yaw_deg)
+        dx, dy = x - o.position[0], y - o.position[1]
+        u = math.cos(yaw) * dx + math.sin(yaw) * dy
+        v = -math.sin(yaw) * dx + math.cos(yaw) * dy
+        if abs(u) <= o.size[0] / 2 and abs(v) <= o.size[1] / 2 and 0 <= z <= o.size[2]:
+            return f"object {o.name!r}"
+    return None

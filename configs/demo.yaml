@@ -1,0 +1,22 @@
+# The demo: a synthetic scene with known truth, then every stage that exists so far.
+# Run it with `bash scripts/demo.sh` (or `fusion run configs/demo.yaml --out runs/demo`).
+name: demo
+seed: 7
+executor:
+  type: local
+  workers: 2
+  max_in_flight: 4
+stages:
+  scene:
+    type: synth
+    scene:
+      building:
+        yaw_deg: 23.0          # the yaw align_axes must find (walls at 23°, 113°, ...)
+      lidar:
+        format: laz
+        angular_resolution_deg: 0.25
+      photos:
+        count: 24
+  align:
+    type: align_axes           # input 'lidar' binds to scene.lidar
+    min_confidence: 0.3
