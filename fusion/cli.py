@@ -195,24 +195,36 @@ def _cmd_align_axes(args: argparse.Namespace) -> int:
     if args.output is None and not args.analyse_only:
         raise ConfigError("give an OUTPUT file, or --analyse-only to only estimate the yaw")
     dst = None if args.analyse_only else Path(args.output)
-    if dst is None and args.output is None:
-        side = src.parent
-    else:
-        side = Path(args.output).parent
-    executor_cfg = ExecutorConfig(type=args.executor, workers=args.workers,
-                                  max_in_flight=args.max_in_flight, address=args.address)
+    side = src.parent if args.output is None else Path(args.output).parent
+    executor_cfg = ExecutorConfig(
+        type=args.executor,
+        workers=args.workers,
+        max_in_flight=args.max_in_flight,
+        address=args.address,
+    )
     params = YawParams(voxel_size_m=args.voxel_size, sample_step=args.sample_step)
     with make_executor(executor_cfg) as executor:
-        out = align_axes(src, dst, side, executor, params=params, chunk_points=args.chunk_points,
-                         min_confidence=args.min_confidence,
-                         pivot=tuple(args.pivot) if args.pivot else None)
+        out = align_axes(
+            src,
+            dst,
+            side,
+            executor,
+            params=params,
+            chunk_points=args.chunk_points,
+            min_confidence=args.min_confidence,
+            pivot=tuple(args.pivot) if args.pivot else None,
+        )
     est = out.estimate
     t = est.timings_s
-    _out(f"yaw of the walls: {est.yaw_deg:.4f}° (folded to [0°, 90°)); rotated by "
-         f"{est.rotation_deg:+.4f}° about z through {out.pivot.round(3).tolist()}")
-    _out(f"confidence {est.peak.confidence:.2f} ({est.peak.share:.0%} of wall weight within ±1°)"
-         f"; {est.points:,} points in {est.chunks} chunks; analysis {t['analysis_wall']:.2f} s "
-         f"({est.points / t['analysis_wall'] / 1e6:.1f} M points/s)")
+    _out(
+        f"yaw of the walls: {est.yaw_deg:.4f}° (folded to [0°, 90°)); rotated by "
+        f"{est.rotation_deg:+.4f}° about z through {out.pivot.round(3).tolist()}"
+    )
+    _out(
+        f"confidence {est.peak.confidence:.2f} ({est.peak.share:.0%} of wall weight within ±1°)"
+        f"; {est.points:,} points in {est.chunks} chunks; analysis {t['analysis_wall']:.2f} s "
+        f"({est.points / t['analysis_wall'] / 1e6:.1f} M points/s)"
+    )
     if out.cloud is not None:
         _out(f"wrote {out.cloud} in {out.report['timings_s']['write_wall']:.2f} s")
     _out(f"wrote {out.yaw_json} and {out.histogram_png}")
@@ -301,27 +313,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--seed", type=int, help="override the scene's seed")
 
-    p = add("align-axes", _cmd_align_axes, "Rotate a LAS/LAZ building scan onto the building's "
-            "axes: chunked analysis of the wall-normal yaw histogram, then a streamed write. "
-            "Writes yaw.json and yaw_histogram.png beside the output.")
-    p.add_argument("input", help="input LAS/LAZ, streamed (or a smaller PLY/PCD/E57 read whole);"
-                   " never modified")
+    p = add(
+        "align-axes",
+        _cmd_align_axes,
+        "Rotate a LAS/LAZ building scan onto the building's "
+        "axes: chunked analysis of the wall-normal yaw histogram, then a streamed write. "
+        "Writes yaw.json and yaw_histogram.png beside the output.",
+    )
+    p.add_argument(
+        "input",
+        help="input LAS/LAZ, streamed (or a smaller PLY/PCD/E57 read whole); never modified",
+    )
     p.add_argument("output", nargs="?", help="output cloud (omit with --analyse-only)")
     p.add_argument("--chunk-points", type=int, default=2_000_000, help="points per chunk")
     p.add_argument("--workers", type=int, default=2, help="worker processes (local executor)")
     p.add_argument("--max-in-flight", type=int, default=4, help="most chunks queued or running")
-    p.add_argument("--executor", choices=["local", "dask"], default="local",
-                   help="local processes, or a Dask cluster")
+    p.add_argument(
+        "--executor",
+        choices=["local", "dask"],
+        default="local",
+        help="local processes, or a Dask cluster",
+    )
     p.add_argument("--address", help="Dask scheduler address (default: start a LocalCluster)")
-    p.add_argument("--min-confidence", type=float, default=0.3,
-                   help="refuse to rotate below this confidence")
+    p.add_argument(
+        "--min-confidence", type=float, default=0.3, help="refuse to rotate below this confidence"
+    )
     p.add_argument("--voxel-size", type=float, default=0.02, help="density voxel edge, m")
-    p.add_argument("--sample-step", type=int, default=1,
-                   help="analyse every n-th point only (approximate, faster)")
-    p.add_argument("--pivot", type=float, nargs=3, metavar=("X", "Y", "Z"),
-                   help="rotation pivot (default: the header's bounding-box centre)")
-    p.add_argument("--analyse-only", action="store_true",
-                   help="only estimate the yaw; write no cloud")
+    p.add_argument(
+        "--sample-step",
+        type=int,
+        default=1,
+        help="analyse every n-th point only (approximate, faster)",
+    )
+    p.add_argument(
+        "--pivot",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        help="rotation pivot (default: the header's bounding-box centre)",
+    )
+    p.add_argument(
+        "--analyse-only", action="store_true", help="only estimate the yaw; write no cloud"
+    )
 
     p = add(
         "info", _cmd_info, "Describe a point-cloud file (LAS headers are read without the points)."

@@ -7,6 +7,7 @@ what was expected where those are known.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 
@@ -70,7 +71,7 @@ class RegistrationFailed(FusionError):
 
     exit_code = 4
 
-    def __init__(self, message: str, diagnostics: dict[str, object] | None = None):
+    def __init__(self, message: str, diagnostics: Mapping[str, object] | None = None):
         self.diagnostics = dict(diagnostics or {})
         super().__init__(message)
 
@@ -80,7 +81,7 @@ class AlignmentFailed(FusionError):
 
     exit_code = 4
 
-    def __init__(self, message: str, diagnostics: dict[str, object] | None = None):
+    def __init__(self, message: str, diagnostics: Mapping[str, object] | None = None):
         self.diagnostics = dict(diagnostics or {})
         super().__init__(message)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fusion.types import Sim3
+from fusion.types import F64, Sim3
 
 
 def estimate_similarity(
@@ -57,11 +57,17 @@ def estimate_similarity(
     return Sim3(scale, R, t)
 
 
-def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A uniformly distributed random rotation matrix (3, 3) from a unit quaternion."""
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
+def rotation_from_quaternion(q: tuple[float, float, float, float]) -> F64:
+    """(3, 3) rotation matrix of the Hamilton quaternion ``q = (w, x, y, z)``, normalised first.
+
+    Raises:
+        ValueError: a zero or non-finite quaternion.
+    """
+    v = np.asarray(q, dtype=np.float64)
+    norm = np.linalg.norm(v)
+    if not np.isfinite(norm) or norm == 0:
+        raise ValueError(f"degenerate quaternion {v.tolist()}")
+    w, x, y, z = v / norm
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -69,3 +75,9 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly distributed random rotation matrix (3, 3): a normalised Gaussian quaternion."""
+    w, x, y, z = rng.normal(size=4)
+    return rotation_from_quaternion((w, x, y, z))

@@ -15,7 +15,7 @@ import multiprocessing as mp
 import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Generic, Protocol, TypeVar
@@ -145,13 +145,16 @@ class LocalExecutor:
         head = pending[0]
         if head.tries > self.retries:
             raise _failed(head, describe, exc) from exc
-        log.warning("a worker process died during %s; restarting the pool and retrying",
-                    describe(head.task))
+        log.warning(
+            "a worker process died during %s; restarting the pool and retrying", describe(head.task)
+        )
         self._restart_pool()
         pool = self._get_pool()
         for slot in pending:
-            done_ok = slot.future.done() and not slot.future.cancelled() and (
-                slot.future.exception() is None
+            done_ok = (
+                slot.future.done()
+                and not slot.future.cancelled()
+                and (slot.future.exception() is None)
             )
             if not done_ok:
                 slot.tries += 1 if slot is head else 0
@@ -173,9 +176,9 @@ class LocalExecutor:
 def _failed(slot: _Slot[Any], describe: Callable[[Any], str], exc: BaseException) -> FusionError:
     if isinstance(exc, FusionError):
         return exc
+    tries = f"{slot.tries} tr{'y' if slot.tries == 1 else 'ies'}"
     return ChunkFailed(
-        f"task {describe(slot.task)} failed after {slot.tries} tr{'y' if slot.tries == 1 else 'ies'}"
-        f": {type(exc).__name__}: {exc}"
+        f"task {describe(slot.task)} failed after {tries}: {type(exc).__name__}: {exc}"
     )
 
 
@@ -190,7 +193,10 @@ class DaskExecutor:
     """
 
     def __init__(
-        self, address: str | None = None, workers: int = 2, max_in_flight: int = 4,
+        self,
+        address: str | None = None,
+        workers: int = 2,
+        max_in_flight: int = 4,
         retries: int = 2,
     ) -> None:
         try:
@@ -204,7 +210,10 @@ class DaskExecutor:
             self.client = Client(address)
         else:
             self._cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
                 silence_logs=logging.ERROR,
             )
             self.client = Client(self._cluster)
@@ -213,7 +222,7 @@ class DaskExecutor:
         self, fn: Callable[[T], R], tasks: Iterable[T], *, describe: Callable[[T], str] = str
     ) -> Iterator[R]:
         """Yield ``fn(task)`` in task order; at most ``max_in_flight`` tasks outstanding."""
-        pending: deque[tuple[T, Future[R]]] = deque()
+        pending: deque[tuple[T, Any]] = deque()
         it = iter(tasks)
         exhausted = False
         while True:
@@ -223,7 +232,7 @@ class DaskExecutor:
                     exhausted = True
                     break
                 fut = self.client.submit(fn, task, pure=False, retries=self.retries)
-                pending.append((task, fut))  # type: ignore[arg-type]
+                pending.append((task, fut))
             if not pending:
                 return
             task, fut = pending.popleft()

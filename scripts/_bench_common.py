@@ -26,11 +26,17 @@ def run_measured(code: str, *, timeout_s: float = 3600) -> dict[str, Any]:
         "result['peak_rss_mb'] = _mon.peak_rss_mb\n"
         "print('@@RESULT@@' + json.dumps(result))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True,
-                          timeout=timeout_s, cwd=REPO, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", wrapper],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        cwd=REPO,
+        check=False,
+    )
     for line in proc.stdout.splitlines():
         if line.startswith("@@RESULT@@"):
-            return dict(json.loads(line[len("@@RESULT@@"):]))
+            return dict(json.loads(line[len("@@RESULT@@") :]))
     raise RuntimeError(f"measurement failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
 
 
@@ -38,11 +44,14 @@ def print_table(rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str
     """Print rows as an aligned table; columns are (key, header, format)."""
     cells = [[h for _, h, _ in columns]]
     for r in rows:
-        cells.append([
-            ("" if r.get(k) is None else format(r[k], f)) if not isinstance(r.get(k), str)
-            else str(r[k])
-            for k, _, f in columns
-        ])
+        cells.append(
+            [
+                ("" if r.get(k) is None else format(r[k], f))
+                if not isinstance(r.get(k), str)
+                else str(r[k])
+                for k, _, f in columns
+            ]
+        )
     widths = [max(len(row[i]) for row in cells) for i in range(len(columns))]
     for j, row in enumerate(cells):
         print("  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True)))

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _bench_common import REPO, print_table, run_measured, write_json  # noqa: E402
+from _bench_common import REPO, print_table, run_measured, write_json
 
 
 def main() -> int:
@@ -58,15 +58,31 @@ result['points'] = len(laspy.read({str(las)!r}).points)
     for r in rows:
         r["mpts_per_s"] = r["points"] / r["wall_s"] / 1e6
     print(f"file: {las} ({las.stat().st_size / 2**20:.0f} MiB, {n:,} points)\n")
-    print_table(rows, [("step", "step", ""), ("points", "points", ",d"),
-                       ("wall_s", "wall s", ".2f"), ("mpts_per_s", "M pts/s", ".1f"),
-                       ("peak_rss_mb", "peak MiB", ".0f")])
+    print_table(
+        rows,
+        [
+            ("step", "step", ""),
+            ("points", "points", ",d"),
+            ("wall_s", "wall s", ".2f"),
+            ("mpts_per_s", "M pts/s", ".1f"),
+            ("peak_rss_mb", "peak MiB", ".0f"),
+        ],
+    )
     ok = chunked["peak_rss_mb"] < 500 and chunked["points"] == n
-    print(f"\nchunked read peak {chunked['peak_rss_mb']:.0f} MiB "
-          f"({'under' if ok else 'OVER'} the 500 MiB bound), all {n:,} points read: "
-          f"{chunked['points'] == n}")
-    write_json(args.out, {"file": str(las), "file_bytes": las.stat().st_size, "rows": rows,
-                          "chunked_under_500mb": ok})
+    print(
+        f"\nchunked read peak {chunked['peak_rss_mb']:.0f} MiB "
+        f"({'under' if ok else 'OVER'} the 500 MiB bound), all {n:,} points read: "
+        f"{chunked['points'] == n}"
+    )
+    write_json(
+        args.out,
+        {
+            "file": str(las),
+            "file_bytes": las.stat().st_size,
+            "rows": rows,
+            "chunked_under_500mb": ok,
+        },
+    )
     if not args.keep:
         las.unlink()
     return 0 if ok else 1

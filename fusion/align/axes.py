@@ -120,8 +120,12 @@ def rotation_for_yaw(yaw_deg: float) -> float:
 def _tasks(path: Path, params: YawParams, chunk_points: int) -> list[ChunkTask]:
     raw = read_raw_header(path)
     if raw.point_count == 0:
-        raise InputError(path, "the file has no points", field="header.point_count",
-                         expected="at least one point")
+        raise InputError(
+            path,
+            "the file has no points",
+            field="header.point_count",
+            expected="at least one point",
+        )
     scale = np.asarray(raw.scale)
     try:
         voxel_units(scale, params.voxel_size_m)
@@ -154,8 +158,12 @@ def analyse_file(
 
 
 def analyse_cloud(
-    cloud_xyz: NDArray[np.float64], params: YawParams, *, name: str = "cloud",
-    chunk_points: int = 2_000_000, quantum_m: float = 0.001,
+    cloud_xyz: NDArray[np.float64],
+    params: YawParams,
+    *,
+    name: str = "cloud",
+    chunk_points: int = 2_000_000,
+    quantum_m: float = 0.001,
 ) -> YawEstimate:
     """The analysis of an in-memory (n, 3) cloud (e.g. read from PLY/PCD), in this process.
 
@@ -170,8 +178,12 @@ def analyse_cloud(
     finite = np.all(np.isfinite(cloud_xyz), axis=1)
     xyz = cloud_xyz[finite]
     if len(xyz) == 0:
-        raise InputError(name, f"no finite points (of {len(cloud_xyz)})", field="points.xyz",
-                         expected="finite coordinates")
+        raise InputError(
+            name,
+            f"no finite points (of {len(cloud_xyz)})",
+            field="points.xyz",
+            expected="finite coordinates",
+        )
     q = np.round((xyz - xyz.min(axis=0)) / quantum_m)
     if q.max() >= np.iinfo(np.int32).max:
         raise InputError(name, "extent too large for 1 mm integer coordinates", field="points")
@@ -237,9 +249,13 @@ def check_estimate(path: Path, est: YawEstimate, min_confidence: float) -> None:
     """
     p = est.peak
     if p.confidence < min_confidence:
-        second = "" if math.isnan(p.second_angle_deg) else (
-            f"; a second peak at {p.second_angle_deg:.2f}° reaches {p.second_ratio:.0%} of the "
-            "main one"
+        second = (
+            ""
+            if math.isnan(p.second_angle_deg)
+            else (
+                f"; a second peak at {p.second_angle_deg:.2f}° reaches {p.second_ratio:.0%} of the "
+                "main one"
+            )
         )
         raise AlignmentFailed(
             f"{path}: no dominant pair of orthogonal wall directions (confidence "
@@ -251,7 +267,9 @@ def check_estimate(path: Path, est: YawEstimate, min_confidence: float) -> None:
     if est.horizontal_share < 0.02:
         log.warning(
             "%s: almost no horizontal surfaces (floor/ceiling) found (%.1f%% of planar weight):"
-            " is z up?", path, 100 * est.horizontal_share,
+            " is z up?",
+            path,
+            100 * est.horizontal_share,
         )
 
 
@@ -289,12 +307,16 @@ def write_rotated(
             header = _output_header(reader.header, T_out_in, metadata)
             compress = dst_p.suffix.lower() == ".laz"
             written = 0
-            with laspy.open(tmp, mode="w", header=header, do_compress=compress,
-                            laz_backend=_laz_backends() if compress else None) as writer:
+            with laspy.open(
+                tmp,
+                mode="w",
+                header=header,
+                do_compress=compress,
+                laz_backend=_laz_backends() if compress else None,
+            ) as writer:
                 n_chunks = math.ceil(reader.header.point_count / chunk_points)
                 chunks = reader.chunk_iterator(chunk_points)
-                for points in track(chunks, desc="align-axes: write", total=n_chunks,
-                                    unit="chunk"):
+                for points in track(chunks, desc="align-axes: write", total=n_chunks, unit="chunk"):
                     _rotate_records(points, reader.header, header, T_out_in)
                     writer.write_points(points)
                     written += len(points)
@@ -313,8 +335,9 @@ def _output_header(
     h_in: laspy.LasHeader, T: Sim3, metadata: dict[str, Any] | None
 ) -> laspy.LasHeader:
     h = copy.deepcopy(h_in)
-    corners = np.array([[x, y, 0.0] for x in (h_in.mins[0], h_in.maxs[0])
-                        for y in (h_in.mins[1], h_in.maxs[1])])
+    corners = np.array(
+        [[x, y, 0.0] for x in (h_in.mins[0], h_in.maxs[0]) for y in (h_in.mins[1], h_in.maxs[1])]
+    )
     rotated = T.apply(corners)
     lo, hi = rotated.min(axis=0), rotated.max(axis=0)
     limit = np.iinfo(np.int32).max * np.asarray(h_in.scales[:2]) * 0.99
@@ -323,14 +346,22 @@ def _output_header(
         if max(abs(lo[k] - offsets[k]), abs(hi[k] - offsets[k])) > limit[k]:
             offsets[k] = math.floor(lo[k])
     h.offsets = offsets
-    stale = [v for v in h.vlrs
-             if v.user_id == FUSION_VLR_USER_ID and v.record_id == FUSION_VLR_ALIGN_RECORD]
+    stale = [
+        v
+        for v in h.vlrs
+        if v.user_id == FUSION_VLR_USER_ID and v.record_id == FUSION_VLR_ALIGN_RECORD
+    ]
     for v in stale:
         h.vlrs.remove(v)
     if metadata is not None:
-        h.vlrs.append(laspy.VLR(user_id=FUSION_VLR_USER_ID, record_id=FUSION_VLR_ALIGN_RECORD,
-                                description="fusion align-axes",
-                                record_data=json.dumps(metadata).encode()))
+        h.vlrs.append(
+            laspy.VLR(
+                user_id=FUSION_VLR_USER_ID,
+                record_id=FUSION_VLR_ALIGN_RECORD,
+                description="fusion align-axes",
+                record_data=json.dumps(metadata).encode(),
+            )
+        )
     return h
 
 

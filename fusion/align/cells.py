@@ -112,9 +112,7 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
     return _moments(d, cu, cell_start, voxels)
 
 
-def _moments(
-    d: NDArray[np.int32], cu: int, cell_start: I64, voxels: I64
-) -> CellMoments:
+def _moments(d: NDArray[np.int32], cu: int, cell_start: I64, voxels: I64) -> CellMoments:
     sq = d * d
     inside = (sq[0] + sq[1] + sq[2]) < cu * cu
     d *= inside
@@ -125,8 +123,7 @@ def _moments(
     np.multiply(d[0], d[2], out=prods[2])
     np.multiply(d[1], d[2], out=prods[4])
     sums = np.stack([np.add.reduceat(d[k], cell_start, dtype=np.int64) for k in range(3)], 1)
-    second = np.stack([np.add.reduceat(prods[j], cell_start, dtype=np.int64) for j in range(6)],
-                      1)
+    second = np.stack([np.add.reduceat(prods[j], cell_start, dtype=np.int64) for j in range(6)], 1)
     inner = np.add.reduceat(inside, cell_start, dtype=np.int64)
     return CellMoments(points=inner, voxels=voxels, sums=sums, second=second, half_units=True)
 
@@ -193,6 +190,4 @@ def planar_cells(
         flat = lam[:, 0] / lam[:, 1]
         spread = lam[:, 1] / lam[:, 2]
     keep = (flat < max_flatness) & (spread > min_spread) & np.isfinite(flat) & np.isfinite(spread)
-    return PlaneCells(
-        normals=evecs[keep, :, 0], weights=m.voxels[big][keep], flatness=flat[keep]
-    )
+    return PlaneCells(normals=evecs[keep, :, 0], weights=m.voxels[big][keep], flatness=flat[keep])

@@ -84,7 +84,7 @@ def voxel_units(scale: NDArray[np.float64], voxel_size_m: float) -> int:
         raise ValueError(
             f"voxel_size_m={voxel_size_m} is not a whole multiple of the file's scale {scale[0]}"
         )
-    return int(round(units))
+    return round(units)
 
 
 def analyse_xyz_int(
@@ -92,16 +92,18 @@ def analyse_xyz_int(
 ) -> ChunkStats:
     """Analyse (3, n) integer LAS coordinates with per-axis ``scale`` (metres per unit)."""
     t0 = time.perf_counter()
-    stats = ChunkStats(start=start, count=xyz_int.shape[1],
-                       hist=np.zeros(n_bins(params.bin_deg), np.int64))
+    stats = ChunkStats(
+        start=start, count=xyz_int.shape[1], hist=np.zeros(n_bins(params.bin_deg), np.int64)
+    )
     if params.sample_step > 1:
         xyz_int = np.ascontiguousarray(xyz_int[:, :: params.sample_step])
     if xyz_int.shape[1] == 0:
         return stats
     moments = cell_moments(xyz_int, voxel_units(scale, params.voxel_size_m), params.cell_voxels)
     t1 = time.perf_counter()
-    planes = planar_cells(moments, scale, min_points=params.min_cell_points,
-                          max_flatness=params.max_flatness)
+    planes = planar_cells(
+        moments, scale, min_points=params.min_cell_points, max_flatness=params.max_flatness
+    )
     nz = np.abs(planes.normals[:, 2])
     wall = nz < math.sin(math.radians(params.wall_max_tilt_deg))
     floor = nz > math.cos(math.radians(params.floor_max_tilt_deg))

@@ -27,9 +27,13 @@ def plot_yaw_histogram(est: YawEstimate, path: str | Path, title: str = "") -> P
     ax1.bar(edges, coarse, width=per * est.bin_deg, align="edge", color="#4477aa")
     ax1.axvline(est.yaw_deg, color="#cc3311", lw=1, label=f"peak {est.yaw_deg:.3f}°")
     if not math.isnan(est.peak.second_angle_deg) and est.peak.second_ratio >= 0.01:
-        ax1.axvline(est.peak.second_angle_deg, color="#ee7733", lw=1, ls="--",
-                    label=f"second {est.peak.second_angle_deg:.2f}° "
-                    f"({est.peak.second_ratio:.0%})")
+        ax1.axvline(
+            est.peak.second_angle_deg,
+            color="#ee7733",
+            lw=1,
+            ls="--",
+            label=f"second {est.peak.second_angle_deg:.2f}° ({est.peak.second_ratio:.0%})",
+        )
     ax1.set_xlim(0, 90)
     ax1.set_xlabel("wall normal azimuth folded to [0°, 90°)")
     ax1.set_ylabel("weight (occupied 2 cm voxels)")

@@ -96,9 +96,13 @@ def align_axes(
     out = None
     if dst is not None:
         t0 = time.perf_counter()
-        meta = {"yaw_deg": est.yaw_deg, "rotation_deg": est.rotation_deg,
-                "pivot": centre.tolist(), "T_aligned_input": T.matrix.tolist(),
-                "confidence": est.peak.confidence}
+        meta = {
+            "yaw_deg": est.yaw_deg,
+            "rotation_deg": est.rotation_deg,
+            "pivot": centre.tolist(),
+            "T_aligned_input": T.matrix.tolist(),
+            "confidence": est.peak.confidence,
+        }
         if cloud is None:
             written = write_rotated(src_p, dst, T, chunk_points=chunk_points, metadata=meta)
         else:

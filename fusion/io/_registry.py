@@ -6,7 +6,7 @@ import logging
 from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from fusion.errors import InputError
 from fusion.types import Cloud
@@ -14,16 +14,10 @@ from fusion.types import Cloud
 log = logging.getLogger(__name__)
 
 
-class Reader(Protocol):
-    """Reads a whole file into a :class:`Cloud`. Raises :class:`InputError` on bad input."""
-
-    def __call__(self, path: Path, **options: Any) -> Cloud: ...
-
-
-class Writer(Protocol):
-    """Writes a :class:`Cloud` to ``path`` (atomically: temp name, then rename)."""
-
-    def __call__(self, path: Path, cloud: Cloud, **options: Any) -> None: ...
+Reader = Callable[..., Cloud]
+"""``reader(path, **options) -> Cloud``; raises :class:`InputError` on bad input."""
+Writer = Callable[..., None]
+"""``writer(path, cloud, **options)``; writes atomically (temp name, then rename)."""
 
 
 READERS: dict[str, Reader] = {}

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from fusion.errors import InputError
+from fusion.geometry import rotation_from_quaternion
 from fusion.io._registry import register_reader
 from fusion.types import F64, CameraView, Cloud
 
@@ -393,26 +394,6 @@ def _looks_like_image_line(line: str) -> bool:
     return False
 
 
-def rotation_from_quaternion(q: tuple[float, float, float, float]) -> F64:
-    """(3, 3) rotation matrix of the Hamilton quaternion ``q = (w, x, y, z)``, normalised first.
-
-    Raises:
-        ValueError: a zero or non-finite quaternion.
-    """
-    v = np.asarray(q, dtype=np.float64)
-    norm = np.linalg.norm(v)
-    if not np.isfinite(norm) or norm == 0:
-        raise ValueError(f"degenerate quaternion {v.tolist()}")
-    w, x, y, z = v / norm
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def _intrinsics(camera: _Camera) -> tuple[F64, tuple[float, ...]]:
     names = PINHOLE_MODELS[camera.model]
     p = dict(zip(names, camera.params))
@@ -481,8 +462,4 @@ def read_colmap_cameras(path: str | os.PathLike[str]) -> list[CameraView]:
     return views
 
 
-def _registry_reader(path: Path, **options: Any) -> Cloud:
-    return read_colmap_cloud(path, **options)
-
-
-register_reader("colmap", _registry_reader, folder_probe=is_colmap_model)
+register_reader("colmap", read_colmap_cloud, folder_probe=is_colmap_model)

@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from fusion.errors import InputError, MissingDependency
+from fusion.geometry import rotation_from_quaternion
+from fusion.io._colour import to_uint8_colour
 from fusion.io._registry import register_reader
-from fusion.io.colmap import rotation_from_quaternion
-from fusion.io.ply import to_uint8_colour
 from fusion.types import F64, U8, Cloud
 
 log = logging.getLogger(__name__)
@@ -203,8 +203,4 @@ def _read_scan(path: Path, e57: Any, index: int, file_size: int, libe57: Any) ->
     return Cloud(xyz=xyz @ R.T + t, rgb=rgb, normals=normals, attributes=attributes, meta=meta)
 
 
-def _registry_reader(path: Path, **options: Any) -> Cloud:
-    return read_e57(path, **options)
-
-
-register_reader("e57", _registry_reader)
+register_reader("e57", read_e57)

@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from fusion.atomic import temp_name
 from fusion.errors import InputError
+from fusion.io._colour import to_uint8_colour
 from fusion.io._las_header import read_raw_header
 from fusion.io._registry import register_reader, register_writer
 from fusion.types import Cloud
@@ -156,8 +157,7 @@ def _records_to_cloud(
     names = list(header.point_format.dimension_names)
     rgb = None
     if all(c in names for c in _RGB):
-        raw = np.stack([np.asarray(points[c]) for c in _RGB], axis=1)
-        rgb = (raw >> 8).astype(np.uint8) if raw.size and raw.max() > 255 else raw.astype(np.uint8)
+        rgb = to_uint8_colour([np.asarray(points[c]) for c in _RGB])
     attributes: dict[str, np.ndarray] = {}
     for name in names:
         if name in _XYZ or name in _RGB:
@@ -449,8 +449,12 @@ def raw_record_dtype(record_length: int) -> np.dtype:
     Every LAS point format starts with X, Y, Z as little-endian int32 at bytes 0, 4, 8.
     """
     return np.dtype(
-        {"names": ["X", "Y", "Z"], "formats": ["<i4"] * 3, "offsets": [0, 4, 8],
-         "itemsize": record_length}
+        {
+            "names": ["X", "Y", "Z"],
+            "formats": ["<i4"] * 3,
+            "offsets": [0, 4, 8],
+            "itemsize": record_length,
+        }
     )
 
 
@@ -468,11 +472,20 @@ def read_xyz_range(path: str | os.PathLike[str], start: int, count: int) -> np.n
     p = Path(path)
     raw = read_raw_header(p)
     if start < 0 or count < 0 or start + count > raw.point_count:
-        raise InputError(p, f"point range [{start}, {start + count}) is outside the file's "
-                         f"{raw.point_count} points", field="points")
+        raise InputError(
+            p,
+            f"point range [{start}, {start + count}) is outside the file's "
+            f"{raw.point_count} points",
+            field="points",
+        )
     if not raw.compressed:
-        mm = np.memmap(p, dtype=raw_record_dtype(raw.record_length), mode="r",
-                       offset=raw.offset_to_point_data, shape=(raw.point_count,))
+        mm = np.memmap(
+            p,
+            dtype=raw_record_dtype(raw.record_length),
+            mode="r",
+            offset=raw.offset_to_point_data,
+            shape=(raw.point_count,),
+        )
         block = mm[start : start + count]
         out = np.empty((3, count), dtype=np.int32)
         out[0] = block["X"]
@@ -482,8 +495,9 @@ def read_xyz_range(path: str | os.PathLike[str], start: int, count: int) -> np.n
         return out
     xyz_only = laspy.DecompressionSelection.XY_RETURNS_CHANNEL | laspy.DecompressionSelection.Z
     # One decompression thread per worker: the executor already runs one worker per core.
-    records = read_records_range(p, start, count, selection=xyz_only,
-                                 backends=(laspy.LazBackend.Lazrs,))
+    records = read_records_range(
+        p, start, count, selection=xyz_only, backends=(laspy.LazBackend.Lazrs,)
+    )
     return np.stack([records["X"], records["Y"], records["Z"]]).astype(np.int32)
 
 
@@ -504,8 +518,12 @@ def read_records_range(
     p = Path(path)
     raw = read_raw_header(p)
     if start < 0 or count < 0 or start + count > raw.point_count:
-        raise InputError(p, f"point range [{start}, {start + count}) is outside the file's "
-                         f"{raw.point_count} points", field="points")
+        raise InputError(
+            p,
+            f"point range [{start}, {start + count}) is outside the file's "
+            f"{raw.point_count} points",
+            field="points",
+        )
     with _open_reader(p, selection, backends) as reader:
         try:
             if start:
@@ -514,11 +532,13 @@ def read_records_range(
         except _PASS_THROUGH:
             raise
         except BaseException as exc:
-            raise InputError(p, f"could not read points [{start}, {start + count}): {exc}",
-                             field="points") from exc
+            raise InputError(
+                p, f"could not read points [{start}, {start + count}): {exc}", field="points"
+            ) from exc
     if len(points) != count:
-        raise InputError(p, f"expected {count} points from index {start}, read {len(points)}",
-                         field="points")
+        raise InputError(
+            p, f"expected {count} points from index {start}, read {len(points)}", field="points"
+        )
     return np.asarray(points.array)
 
 

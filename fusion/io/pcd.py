@@ -26,8 +26,8 @@ import numpy as np
 
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
+from fusion.io._colour import to_uint8_colour
 from fusion.io._registry import register_reader, register_writer
-from fusion.io.ply import to_uint8_colour
 from fusion.types import Cloud
 
 log = logging.getLogger(__name__)
@@ -597,13 +597,5 @@ def write_pcd(
             np.savetxt(f, records, fmt=fmts, delimiter=" ")
 
 
-def _registry_reader(path: Path, **options: Any) -> Cloud:
-    return read_pcd(path, **options)
-
-
-def _registry_writer(path: Path, cloud: Cloud, **options: Any) -> None:
-    write_pcd(path, cloud, **options)
-
-
-register_reader("pcd", _registry_reader)
-register_writer("pcd", _registry_writer)
+register_reader("pcd", read_pcd)
+register_writer("pcd", write_pcd)

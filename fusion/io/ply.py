@@ -32,8 +32,9 @@ import numpy as np
 
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
+from fusion.io._colour import to_uint8_colour
 from fusion.io._registry import register_reader, register_writer
-from fusion.types import U8, Cloud
+from fusion.types import Cloud
 
 log = logging.getLogger(__name__)
 
@@ -536,32 +537,6 @@ def _read_ascii_vertices(
     return {p.name: values[:, i].astype(p.dtype) for i, p in enumerate(vertex.properties)}
 
 
-def to_uint8_colour(channels: Sequence[np.ndarray]) -> U8:
-    """Stack colour channels into (N, 3) uint8.
-
-    Floats in 0..1 are scaled by 255 (floats above 1 are taken as 0..255); integers wider than
-    8 bits whose values exceed 255 are taken as 16-bit and keep their high byte; everything is
-    clipped to 0..255.
-    """
-    arr = np.column_stack([np.asarray(c) for c in channels])
-    if arr.dtype == np.uint8:
-        return arr
-    if arr.dtype.kind == "f":
-        vals = arr.astype(np.float64)
-        finite = vals[np.isfinite(vals)]
-        if finite.size and finite.max() > 1.0:
-            log.debug("float colours above 1.0: taking them as 0..255")
-        else:
-            vals = vals * 255.0
-        return np.clip(np.rint(np.nan_to_num(vals)), 0, 255).astype(np.uint8)
-    if arr.dtype.kind == "b":
-        return arr.astype(np.uint8) * np.uint8(255)
-    ints = arr.astype(np.int64)
-    if arr.dtype.itemsize > 1 and ints.size and ints.max() > 255:
-        ints = ints >> 8
-    return np.clip(ints, 0, 255).astype(np.uint8)
-
-
 def _pop_triplet(
     columns: dict[str, np.ndarray], candidates: tuple[tuple[str, str, str], ...]
 ) -> list[np.ndarray] | None:
@@ -738,13 +713,5 @@ def write_ply(
             np.savetxt(f, records, fmt=fmts, delimiter=" ")
 
 
-def _registry_reader(path: Path, **options: Any) -> Cloud:
-    return read_ply(path, **options)
-
-
-def _registry_writer(path: Path, cloud: Cloud, **options: Any) -> None:
-    write_ply(path, cloud, **options)
-
-
-register_reader("ply", _registry_reader)
-register_writer("ply", _registry_writer)
+register_reader("ply", read_ply)
+register_writer("ply", write_ply)

@@ -87,9 +87,16 @@ class AlignAxesStage(Stage):
             sample_step=cfg.sample_step,
         )
         with make_executor(ctx.executor) as executor:
-            out = align_axes(src, dst, ctx.out_dir, executor, params=params,
-                             chunk_points=cfg.chunk_points, min_confidence=cfg.min_confidence,
-                             pivot=cfg.pivot)
+            out = align_axes(
+                src,
+                dst,
+                ctx.out_dir,
+                executor,
+                params=params,
+                chunk_points=cfg.chunk_points,
+                min_confidence=cfg.min_confidence,
+                pivot=cfg.pivot,
+            )
         est = out.estimate
         t = est.timings_s
         return StageResult(
@@ -99,7 +106,8 @@ class AlignAxesStage(Stage):
                 "yaw_deg": est.yaw_deg,
                 "rotation_deg": est.rotation_deg,
                 "confidence": est.peak.confidence,
-                "second_peak_deg": None if math.isnan(est.peak.second_angle_deg)
+                "second_peak_deg": None
+                if math.isnan(est.peak.second_angle_deg)
                 else est.peak.second_angle_deg,
                 "points": est.points,
                 "analysis_points_per_s": est.points / t["analysis_wall"],

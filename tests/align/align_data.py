@@ -13,8 +13,15 @@ OFFSET = np.array([500000.0, 5400000.0, 100.0])
 
 
 def room_points(
-    n: int, yaw_deg: float, *, noise_m: float = 0.002, seed: int = 0, length_m: float = 12.0,
-    width_m: float = 8.0, height_m: float = 3.0, floor: bool = True,
+    n: int,
+    yaw_deg: float,
+    *,
+    noise_m: float = 0.002,
+    seed: int = 0,
+    length_m: float = 12.0,
+    width_m: float = 8.0,
+    height_m: float = 3.0,
+    floor: bool = True,
 ) -> np.ndarray:
     """(n, 3) float64 points on the four walls (and floor) of a room rotated by ``yaw_deg``,
     with Gaussian noise along the surface normals, in metres around the origin."""
@@ -58,9 +65,15 @@ def write_cloud_las(path, xyz_m: np.ndarray, *, chunk: int = 500_000, **attrs) -
         "object_id": (np.arange(n) % 7).astype(np.uint16),
         **attrs,
     }
-    with LasChunkWriter(path, has_rgb=False, offset=OFFSET, crs_wkt='PROJCS["test"]',
-                        extra_dims={"object_id": np.uint16}) as w:
+    with LasChunkWriter(
+        path,
+        has_rgb=False,
+        offset=OFFSET,
+        crs_wkt='PROJCS["test"]',
+        extra_dims={"object_id": np.uint16},
+    ) as w:
         for s in range(0, n, chunk):
             sl = slice(s, min(n, s + chunk))
-            w.write(Cloud(xyz=xyz_m[sl] + OFFSET,
-                          attributes={k: v[sl] for k, v in attributes.items()}))
+            w.write(
+                Cloud(xyz=xyz_m[sl] + OFFSET, attributes={k: v[sl] for k, v in attributes.items()})
+            )

@@ -30,8 +30,19 @@ def test_very_wide_chunk_uses_the_fallback_and_still_works() -> None:
 
 def test_voxel_occupancy_counts_distinct_voxels() -> None:
     # Eight points: four in one 2 cm voxel, four in four other voxels of the same cell.
-    pts = np.array([[1, 1, 1], [2, 2, 2], [3, 3, 3], [19, 19, 19],
-                    [21, 1, 1], [1, 21, 1], [1, 1, 21], [41, 41, 41]], dtype=np.int32).T
+    pts = np.array(
+        [
+            [1, 1, 1],
+            [2, 2, 2],
+            [3, 3, 3],
+            [19, 19, 19],
+            [21, 1, 1],
+            [1, 21, 1],
+            [1, 1, 21],
+            [41, 41, 41],
+        ],
+        dtype=np.int32,
+    ).T
     m = cell_moments(np.ascontiguousarray(pts), 20, 16)
     assert m.voxels.tolist() == [5]
 
@@ -48,8 +59,9 @@ def test_plane_normal_of_a_flat_patch() -> None:
 
 @pytest.mark.parametrize("yaw", [0.0, 0.005, 23.0, 45.0, 67.3, 89.9, 89.995])
 def test_chunk_yaw_error_within_0_02_deg(yaw: float) -> None:
-    stats = analyse_xyz_int(_ints(room_points(1_500_000, yaw, seed=int(yaw * 7))),
-                            np.full(3, 0.001), YawParams())
+    stats = analyse_xyz_int(
+        _ints(room_points(1_500_000, yaw, seed=int(yaw * 7))), np.full(3, 0.001), YawParams()
+    )
     peak = find_peak(stats.hist, 0.01)
     err = (peak.angle_deg - yaw + 45) % 90 - 45
     assert abs(err) <= 0.02, (yaw, peak)

@@ -1,0 +1,38 @@
+"""Colour conversion shared by the readers: any channel type to (N, 3) uint8."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+
+from fusion.types import U8
+
+log = logging.getLogger(__name__)
+
+
+def to_uint8_colour(channels: Sequence[np.ndarray]) -> U8:
+    """Stack colour channels into (N, 3) uint8.
+
+    Floats in 0..1 are scaled by 255 (floats above 1 are taken as 0..255); integers wider than
+    8 bits whose values exceed 255 are taken as 16-bit and keep their high byte; everything is
+    clipped to 0..255.
+    """
+    arr = np.column_stack([np.asarray(c) for c in channels])
+    if arr.dtype == np.uint8:
+        return arr
+    if arr.dtype.kind == "f":
+        vals = arr.astype(np.float64)
+        finite = vals[np.isfinite(vals)]
+        if finite.size and finite.max() > 1.0:
+            log.debug("float colours above 1.0: taking them as 0..255")
+        else:
+            vals = vals * 255.0
+        return np.clip(np.rint(np.nan_to_num(vals)), 0, 255).astype(np.uint8)
+    if arr.dtype.kind == "b":
+        return arr.astype(np.uint8) * np.uint8(255)
+    ints = arr.astype(np.int64)
+    if arr.dtype.itemsize > 1 and ints.size and ints.max() > 255:
+        ints = ints >> 8
+    return np.clip(ints, 0, 255).astype(np.uint8)
