@@ -46,6 +46,11 @@ class ExecutorConfig(StrictModel):
     """At most this many chunks are queued or running at once (bounds memory)."""
     address: str | None = None
     """Dask scheduler address (e.g. `tcp://host:8786`); empty starts a LocalCluster."""
+    start_method: Literal["auto", "fork", "forkserver", "spawn"] = "auto"
+    """How local workers start: `auto` forks on Linux (milliseconds; workers only run numpy
+    kernels), `forkserver` or `spawn` start clean interpreters (about 0.5 s)."""
+    retries: int = Field(default=2, ge=0)
+    """Extra tries of a chunk whose worker failed or died."""
 
 
 class StageConfig(StrictModel):

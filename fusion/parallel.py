@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import os
+import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -62,13 +63,14 @@ def _reraise_fusion(exc: BaseException) -> bool:
 
 
 class LocalExecutor:
-    """Worker processes on this machine (``forkserver`` start method), bounded tasks in flight.
+    """Worker processes on this machine, bounded tasks in flight.
 
     Args:
         workers: number of worker processes (0 runs tasks inline in this process).
         max_in_flight: most tasks submitted and not yet yielded (≥ workers for full use).
         retries: extra tries for a task whose worker raised or died.
         preload: modules the fork server imports once so that workers start fast.
+        start_method: ``auto`` (fork on Linux, else spawn), ``fork``, ``forkserver``, ``spawn``.
     """
 
     def __init__(
@@ -77,16 +79,23 @@ class LocalExecutor:
         max_in_flight: int = 4,
         retries: int = 2,
         preload: tuple[str, ...] = ("numpy", "fusion.align.chunk"),
+        start_method: str = "auto",
     ) -> None:
         self.workers = workers
         self.preload = preload
+        self.start_method = start_method
         self.max_in_flight = max(1, max_in_flight)
         self.retries = retries
         self._pool: ProcessPoolExecutor | None = None
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+            methods = mp.get_all_start_methods()
+            method = self.start_method
+            if method == "auto":
+                method = "fork" if sys.platform.startswith("linux") else "spawn"
+            if method not in methods:
+                method = "spawn"
             ctx = mp.get_context(method)
             if method == "forkserver" and self.preload:
                 # Workers fork from a server that has imported these once: fast start-up.
@@ -265,6 +274,8 @@ _END: Any = object()
 def make_executor(config: ExecutorConfig) -> LocalExecutor | DaskExecutor:
     """Build the executor a config section asks for."""
     if config.type == "dask":
-        return DaskExecutor(config.address, config.workers, config.max_in_flight)
+        return DaskExecutor(config.address, config.workers, config.max_in_flight, config.retries)
     workers = config.workers if config.workers > 0 else (os.cpu_count() or 1)
-    return LocalExecutor(workers, config.max_in_flight)
+    return LocalExecutor(
+        workers, config.max_in_flight, config.retries, start_method=config.start_method
+    )

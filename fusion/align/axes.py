@@ -17,8 +17,10 @@ import json
 import logging
 import math
 import os
+import queue
+import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -331,6 +333,47 @@ def write_rotated(
     return written
 
 
+class _BackgroundWriter:
+    """Runs ``write(item)`` in a thread, at most ``depth`` items queued, so that reading and
+    rotating the next chunk overlaps writing this one (file writes release the GIL)."""
+
+    def __init__(self, write: Callable[[Any], None], depth: int = 2) -> None:
+        self._write = write
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
+            if self._error is None:
+                try:
+                    self._write(item)
+                except BaseException as exc:  # re-raised in the producer
+                    self._error = exc
+
+    def put(self, item: Any) -> None:
+        """Queue ``item`` (blocks while the queue is full); re-raises a writer error."""
+        if self._error is not None:
+            raise self._error
+        self._queue.put(item)
+
+    def __enter__(self) -> _BackgroundWriter:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._queue.put(_STOP)
+        self._thread.join()
+        if self._error is not None and exc[0] is None:
+            raise self._error
+
+
+_STOP = object()
+
+
 def _output_header(
     h_in: laspy.LasHeader, T: Sim3, metadata: dict[str, Any] | None
 ) -> laspy.LasHeader:
@@ -368,12 +411,29 @@ def _output_header(
 def _rotate_records(
     points: laspy.ScaleAwarePointRecord, h_in: laspy.LasHeader, h_out: laspy.LasHeader, T: Sim3
 ) -> None:
+    """Rotate the X/Y integers of ``points`` in place (z and every other field untouched).
+
+    Works in file units: ``X' = round(a·X + b·Y + c)`` with the rotation, the scales and both
+    offsets folded into the constants, so a chunk costs a few vectorised passes.
+    """
     sx, sy = float(h_in.scales[0]), float(h_in.scales[1])
-    x = np.asarray(points.array["X"], dtype=np.float64) * sx + float(h_in.offsets[0])
-    y = np.asarray(points.array["Y"], dtype=np.float64) * sy + float(h_in.offsets[1])
+    ox, oy = float(h_in.offsets[0]), float(h_in.offsets[1])
+    px, py = float(h_out.offsets[0]), float(h_out.offsets[1])
     R, t = T.R, T.t
-    xr = R[0, 0] * x + R[0, 1] * y + t[0]
-    yr = R[1, 0] * x + R[1, 1] * y + t[1]
-    points.array["X"] = np.round((xr - float(h_out.offsets[0])) / sx).astype(np.int32)
-    points.array["Y"] = np.round((yr - float(h_out.offsets[1])) / sy).astype(np.int32)
+    # x' = R00 (X sx + ox) + R01 (Y sy + oy) + t0 ;  X' = (x' - px) / sx
+    a00, a01 = R[0, 0], R[0, 1] * sy / sx
+    a10, a11 = R[1, 0] * sx / sy, R[1, 1]
+    c0 = (R[0, 0] * ox + R[0, 1] * oy + t[0] - px) / sx
+    c1 = (R[1, 0] * ox + R[1, 1] * oy + t[1] - py) / sy
+    arr = points.array
+    X = arr["X"].astype(np.float64)
+    Y = arr["Y"].astype(np.float64)
+    out = np.multiply(X, a00)
+    out += Y * a01
+    out += c0
+    Y *= a11
+    Y += X * a10
+    Y += c1
+    arr["X"] = np.rint(out, out=out)
+    arr["Y"] = np.rint(Y, out=Y)
     points.offsets = h_out.offsets

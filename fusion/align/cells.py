@@ -73,27 +73,32 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
     half = cu // 2
     sb = (cell_voxels - 1).bit_length()  # bits of the voxel index inside a cell, per axis
     wb = max(1, (vu - 1).bit_length())  # bits of the offset inside a voxel, per axis
-    cells = []
-    for k in range(3):
-        rel = xyz_int[k] - (xyz_int[k].min() - half)
-        cells.append(rel // cu)
+    rels = [xyz_int[k] - (xyz_int[k].min() - half) for k in range(3)]
+    cells = [r // cu for r in rels]
     cb = [_bits(int(c.max(initial=0))) for c in cells]
-    if sum(cb) + 3 * (sb + wb) > 63:
+    low = 3 * (sb + wb)  # bits of the in-cell code: voxel x y z, then offset x y z in voxel
+    if sum(cb) + low > 63 or sum(cb) > 31:
         return _cell_moments_wide(xyz_int, vu, cell_voxels)
-    # key = [cell x | cell y | cell z | voxel x y z in cell | offset x y z in voxel]
-    low = 3 * (sb + wb)
-    key = np.zeros(n, dtype=np.int64)
-    shift = low + cb[1] + cb[2]
+    # key = [cell x | cell y | cell z | voxel x y z in cell | offset x y z in voxel], built in
+    # int32 halves (cell code, in-cell code) and joined once in int64.
+    cell_code = cells[0] << (cb[1] + cb[2])
+    cell_code |= cells[1] << cb[2]
+    cell_code |= cells[2]
+    local = np.zeros(n, dtype=np.int32)
     for k in range(3):
-        rel = xyz_int[k] - (xyz_int[k].min() - half)
-        r = rel - cells[k] * cu
-        v = r // vu
-        key |= cells[k].astype(np.int64) << shift
-        key |= v.astype(np.int64) << (low - (k + 1) * sb)
-        key |= (r - v * vu).astype(np.int64) << (3 * wb - (k + 1) * wb)
-        if k < 2:
-            shift -= cb[k + 1]
-    del cells
+        rel = rels[k]
+        rel -= cells[k] * cu  # offset inside the cell, 0 .. cu-1
+        v = rel // vu
+        rel -= v * vu  # offset inside the voxel, 0 .. vu-1
+        v <<= low - (k + 1) * sb
+        local |= v
+        rel <<= 3 * wb - (k + 1) * wb
+        local |= rel
+    del cells, rels
+    key = cell_code.astype(np.int64)
+    key <<= low
+    key |= local
+    del cell_code, local
     key.sort()
     cell_of = key >> low
     cell_start = np.flatnonzero(np.r_[True, cell_of[1:] != cell_of[:-1]])
@@ -101,24 +106,35 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
     vox_of = key >> (3 * wb)
     voxels = np.add.reduceat(np.r_[True, vox_of[1:] != vox_of[:-1]], cell_start, dtype=np.int64)
     del vox_of
-    # Doubled offsets to the cell centre, decoded from the key: |d| <= cu.
+    # Doubled offsets to the cell centre, decoded from the key's in-cell code: |d| <= cu.
+    local = (key & ((1 << low) - 1)).astype(np.int32)
+    del key
     d = np.empty((3, n), dtype=np.int32)
     vmask, wmask = (1 << sb) - 1, (1 << wb) - 1
     for k in range(3):
-        v = (key >> (low - (k + 1) * sb)) & vmask
-        w = (key >> (3 * wb - (k + 1) * wb)) & wmask
-        d[k] = 2 * (v * vu + w) - cu
-    del key
+        v = local >> (low - (k + 1) * sb)
+        v &= vmask
+        v *= vu
+        w = local >> (3 * wb - (k + 1) * wb)
+        w &= wmask
+        v += w
+        v *= 2
+        v -= cu
+        d[k] = v
     return _moments(d, cu, cell_start, voxels)
 
 
 def _moments(d: NDArray[np.int32], cu: int, cell_start: I64, voxels: I64) -> CellMoments:
-    sq = d * d
-    inside = (sq[0] + sq[1] + sq[2]) < cu * cu
+    n = d.shape[1]
+    prods = np.empty((6, n), dtype=np.int32)
+    for j, k in ((0, 0), (3, 1), (5, 2)):
+        np.multiply(d[k], d[k], out=prods[j])
+    r2 = prods[0] + prods[3]
+    r2 += prods[5]
+    inside = r2 < cu * cu
     d *= inside
-    sq *= inside
-    prods = np.empty((6, d.shape[1]), dtype=np.int32)
-    prods[0], prods[3], prods[5] = sq[0], sq[1], sq[2]
+    for j in (0, 3, 5):
+        prods[j] *= inside
     np.multiply(d[0], d[1], out=prods[1])
     np.multiply(d[0], d[2], out=prods[2])
     np.multiply(d[1], d[2], out=prods[4])

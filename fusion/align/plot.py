@@ -12,7 +12,7 @@ from fusion.atomic import atomic_path
 
 
 def plot_yaw_histogram(est: YawEstimate, path: str | Path, title: str = "") -> Path:
-    """Write a PNG with the full folded histogram (0.1° bars) and a ±2° zoom at full resolution."""
+    """Write a PNG with the full folded histogram (0.1° bins) and a ±2° zoom at full resolution."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -23,8 +23,8 @@ def plot_yaw_histogram(est: YawEstimate, path: str | Path, title: str = "") -> P
     per = max(1, round(0.1 / est.bin_deg))
     coarse = h[: nb - nb % per].reshape(-1, per).sum(axis=1)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [2, 1]})
-    edges = np.arange(len(coarse)) * per * est.bin_deg
-    ax1.bar(edges, coarse, width=per * est.bin_deg, align="edge", color="#4477aa")
+    edges = np.arange(len(coarse) + 1) * per * est.bin_deg
+    ax1.stairs(coarse, edges, fill=True, color="#4477aa")
     ax1.axvline(est.yaw_deg, color="#cc3311", lw=1, label=f"peak {est.yaw_deg:.3f}°")
     if not math.isnan(est.peak.second_angle_deg) and est.peak.second_ratio >= 0.01:
         ax1.axvline(
@@ -42,8 +42,7 @@ def plot_yaw_histogram(est: YawEstimate, path: str | Path, title: str = "") -> P
     centre = est.yaw_deg / est.bin_deg
     span = round(2.0 / est.bin_deg)
     idx = np.arange(int(centre) - span, int(centre) + span + 1)
-    angles = idx * est.bin_deg + est.bin_deg / 2
-    ax2.bar(angles, h[idx % nb], width=est.bin_deg, color="#4477aa")
+    ax2.stairs(h[idx % nb], np.r_[idx, idx[-1] + 1] * est.bin_deg, fill=True, color="#4477aa")
     ax2.axvline(est.yaw_deg, color="#cc3311", lw=1)
     ax2.set_xlabel("azimuth (°), 0.01° bins")
     ax2.set_title(f"confidence {est.peak.confidence:.2f}, ±1° share {est.peak.share:.0%}")
