@@ -133,10 +133,23 @@ def _tasks(path: Path, params: YawParams, chunk_points: int) -> list[ChunkTask]:
         voxel_units(scale, params.voxel_size_m)
     except ValueError as exc:
         raise InputError(path, str(exc), field="header.scale") from exc
+    origin = _grid_origin(path, raw.scale, raw.offset)
     return [
-        ChunkTask(str(path), s, c, raw.scale, params)
+        ChunkTask(str(path), s, c, raw.scale, params, origin)
         for s, c in chunk_ranges(raw.point_count, chunk_points)
     ]
+
+
+def _grid_origin(
+    path: Path, scale: tuple[float, float, float], offset: tuple[float, float, float]
+) -> tuple[int, int, int] | None:
+    """The header minimum in integer file units (one cell grid for every chunk)."""
+    with laspy.open(path) as r:
+        mins = np.asarray(r.header.mins, dtype=np.float64)
+    q = np.floor((mins - np.asarray(offset)) / np.asarray(scale))
+    if not np.all(np.isfinite(q)) or np.any(np.abs(q) > np.iinfo(np.int32).max):
+        return None
+    return (int(q[0]), int(q[1]), int(q[2]))
 
 
 def analyse_file(
@@ -192,8 +205,9 @@ def analyse_cloud(
     xyz_int = np.ascontiguousarray(q.astype(np.int32).T)
     scale = np.full(3, quantum_m)
     ranges = chunk_ranges(xyz_int.shape[1], chunk_points)
+    origin = np.zeros(3, np.int64)
     stats = (
-        analyse_xyz_int(np.ascontiguousarray(xyz_int[:, s : s + c]), scale, params, s)
+        analyse_xyz_int(np.ascontiguousarray(xyz_int[:, s : s + c]), scale, params, s, origin)
         for s, c in ranges
     )
     return _estimate(Path(name), stats, len(ranges), params, t0)

@@ -47,7 +47,30 @@ def _bits(n: int) -> int:
     return max(1, int(n).bit_length())
 
 
-def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int) -> CellMoments:
+def grid_base(xyz_int: NDArray[np.int32], cu: int, origin: NDArray[np.int64] | None) -> list[int]:
+    """Per axis, the integer coordinate where cell 0 starts for this chunk.
+
+    The grid is anchored at ``origin`` (the file's minimum, the same for every chunk, so that
+    chunks see the same cells) minus half a cell — a plane at the data's minimum (a floor, an
+    outer wall of an axis-aligned building) then crosses cells through their centres — and
+    moved by whole cells to just below this chunk's minimum, which keeps the keys short.
+    Without an origin (or when the data lies below it) the chunk's own minimum anchors it.
+    """
+    base = []
+    for k in range(3):
+        lo = int(xyz_int[k].min())
+        anchor = lo if origin is None or lo < int(origin[k]) else int(origin[k])
+        start = anchor - cu // 2
+        base.append(start + ((lo - start) // cu) * cu)
+    return base
+
+
+def cell_moments(
+    xyz_int: NDArray[np.int32],
+    voxel_units: int,
+    cell_voxels: int,
+    origin: NDArray[np.int64] | None = None,
+) -> CellMoments:
     """Group integer points into cells and compute their occupancy and moments.
 
     Moments are taken over the points inside each cell's inscribed sphere (radius half the
@@ -58,6 +81,7 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
         xyz_int: (3, n) int32 LAS coordinates, one contiguous row per axis.
         voxel_units: voxel edge in file units (e.g. 20 = 2 cm at 1 mm scale), integer ≥ 1.
         cell_voxels: cell edge in voxels, a power of two (16 → 32 cm cells of 2 cm voxels).
+        origin: (3,) integer anchor of the grid shared by all chunks (see :func:`grid_base`).
     """
     if cell_voxels < 1 or cell_voxels & (cell_voxels - 1):
         raise ValueError(f"cell_voxels must be a power of two, got {cell_voxels}")
@@ -68,17 +92,15 @@ def cell_moments(xyz_int: NDArray[np.int32], voxel_units: int, cell_voxels: int)
     cu = vu * cell_voxels
     if 3 * cu * cu >= 2**31:
         raise ValueError(f"a cell of {cu} file units is too large for int32 moments")
-    # The grid starts half a cell below the data: a plane at the data's minimum (the floor, an
-    # outer wall of an axis-aligned building) then crosses cells through their centres.
-    half = cu // 2
     sb = (cell_voxels - 1).bit_length()  # bits of the voxel index inside a cell, per axis
     wb = max(1, (vu - 1).bit_length())  # bits of the offset inside a voxel, per axis
-    rels = [xyz_int[k] - (xyz_int[k].min() - half) for k in range(3)]
+    base = grid_base(xyz_int, cu, origin)
+    rels = [xyz_int[k] - base[k] for k in range(3)]
     cells = [r // cu for r in rels]
     cb = [_bits(int(c.max(initial=0))) for c in cells]
     low = 3 * (sb + wb)  # bits of the in-cell code: voxel x y z, then offset x y z in voxel
     if sum(cb) + low > 63 or sum(cb) > 31:
-        return _cell_moments_wide(xyz_int, vu, cell_voxels)
+        return _cell_moments_wide(xyz_int, vu, cell_voxels, base)
     # key = [cell x | cell y | cell z | voxel x y z in cell | offset x y z in voxel], built in
     # int32 halves (cell code, in-cell code) and joined once in int64.
     cell_code = cells[0] << (cb[1] + cb[2])
@@ -144,11 +166,13 @@ def _moments(d: NDArray[np.int32], cu: int, cell_start: I64, voxels: I64) -> Cel
     return CellMoments(points=inner, voxels=voxels, sums=sums, second=second, half_units=True)
 
 
-def _cell_moments_wide(xyz_int: NDArray[np.int32], vu: int, cell_voxels: int) -> CellMoments:
+def _cell_moments_wide(
+    xyz_int: NDArray[np.int32], vu: int, cell_voxels: int, base: list[int] | None = None
+) -> CellMoments:
     """Slower path for chunks too wide to pack into one int64: lexicographic argsort."""
     cu = vu * cell_voxels
-    half = cu // 2
-    rel = [(xyz_int[k] - (xyz_int[k].min() - half)).astype(np.int64) for k in range(3)]
+    base = base if base is not None else grid_base(xyz_int, cu, None)
+    rel = [xyz_int[k].astype(np.int64) - base[k] for k in range(3)]
     cidx = [r // cu for r in rel]
     vidx = [(r - c * cu) // vu for r, c in zip(rel, cidx, strict=True)]
     order = np.lexsort((vidx[2], vidx[1], vidx[0], cidx[2], cidx[1], cidx[0]))

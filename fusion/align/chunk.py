@@ -43,6 +43,7 @@ class ChunkTask:
         count: number of points.
         scale: (3,) the header's coordinate scale.
         params: analysis parameters.
+        origin: (3,) the file's minimum in integer units: anchors one cell grid for all chunks.
     """
 
     path: str
@@ -50,6 +51,7 @@ class ChunkTask:
     count: int
     scale: tuple[float, float, float]
     params: YawParams
+    origin: tuple[int, int, int] | None = None
 
     def describe(self) -> str:
         """``file.las[start:end]`` for messages."""
@@ -88,7 +90,11 @@ def voxel_units(scale: NDArray[np.float64], voxel_size_m: float) -> int:
 
 
 def analyse_xyz_int(
-    xyz_int: NDArray[np.int32], scale: NDArray[np.float64], params: YawParams, start: int = 0
+    xyz_int: NDArray[np.int32],
+    scale: NDArray[np.float64],
+    params: YawParams,
+    start: int = 0,
+    origin: NDArray[np.int64] | None = None,
 ) -> ChunkStats:
     """Analyse (3, n) integer LAS coordinates with per-axis ``scale`` (metres per unit)."""
     t0 = time.perf_counter()
@@ -99,7 +105,9 @@ def analyse_xyz_int(
         xyz_int = np.ascontiguousarray(xyz_int[:, :: params.sample_step])
     if xyz_int.shape[1] == 0:
         return stats
-    moments = cell_moments(xyz_int, voxel_units(scale, params.voxel_size_m), params.cell_voxels)
+    moments = cell_moments(
+        xyz_int, voxel_units(scale, params.voxel_size_m), params.cell_voxels, origin
+    )
     t1 = time.perf_counter()
     planes = planar_cells(
         moments, scale, min_points=params.min_cell_points, max_flatness=params.max_flatness
@@ -123,7 +131,10 @@ def analyse_chunk(task: ChunkTask) -> ChunkStats:
     t0 = time.perf_counter()
     xyz_int = read_xyz_range(task.path, task.start, task.count)
     t1 = time.perf_counter()
-    stats = analyse_xyz_int(xyz_int, np.asarray(task.scale, np.float64), task.params, task.start)
+    origin = None if task.origin is None else np.asarray(task.origin, np.int64)
+    stats = analyse_xyz_int(
+        xyz_int, np.asarray(task.scale, np.float64), task.params, task.start, origin
+    )
     stats.count = task.count
     stats.timings_s["read"] = t1 - t0
     return stats

@@ -40,7 +40,9 @@ def room_points(
     y[is_floor] = v[is_floor] * width_m
     z[is_floor] = e[is_floor]
     c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
-    return np.stack([c * x - s * y, s * x + c * y, z], axis=1)
+    pts = np.stack([c * x - s * y, s * x + c * y, z], axis=1)
+    # Scan order, as a terrestrial scanner at the centre records them (azimuth sweeps).
+    return pts[np.argsort(np.arctan2(pts[:, 1], pts[:, 0]), kind="stable")]
 
 
 def cylinder_points(n: int, *, radius_m: float = 6.0, noise_m: float = 0.002, seed: int = 0):
