@@ -10,7 +10,11 @@ fresh process (peak = resident memory summed over the process and all its childr
   (c) full       fusion's align-axes: analysis + rotated write of every point
 
 plus (b) on a LAZ copy of the 30M file, and a yaw sweep at 5M points. Prints a table and
-writes JSON.
+writes JSON. "wall s" / "M pts/s" time the whole command in a fresh process (interpreter
+start, imports, the histogram plot, writing); "pass s" / "pass M pts/s" time the analysis
+pass itself (worker start-up, reading and analysing every chunk, merging), as the command
+reports it. Whether the page cache held the file is in the "cache" column (cold = after
+dropping the page cache, as root).
 
 Usage: .venv/bin/python scripts/bench_align.py [--sizes 5 30 100] [--baseline-max 30]
        [--workers 2] [--chunk-points 1000000] [--out bench_out/bench_align.json]
@@ -119,6 +123,8 @@ def main() -> int:
     def record(size: str, method: str, yaw: float, res: dict[str, Any], cache: str) -> None:
         res.update(size=size, method=method, true_yaw=yaw, cache=cache)
         res["mpts_s"] = res["points"] / res["wall_s"] / 1e6
+        if res.get("analysis_s"):
+            res["pass_mpts_s"] = res["points"] / res["analysis_s"] / 1e6
         res["yaw_err"] = _yaw_err(res["yaw_deg"], yaw)
         rows.append(res)
         print(

@@ -129,3 +129,37 @@ def test_info_and_convert(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     code = main(["info", str(tmp_path / "missing.las")])
     assert code == 3
     assert "missing.las: file does not exist" in capsys.readouterr().err
+
+
+DEMO = Path(__file__).resolve().parents[1] / "configs" / "demo.yaml"
+
+
+@pytest.mark.parametrize(
+    ("override", "key", "expected"),
+    [
+        (
+            "scene.scene.lidar.angular_resolution_deg=-0.2",
+            "stages.scene.scene.lidar.angular_resolution_deg",
+            "expected a positive number",
+        ),
+        ("scene.scene.photos.cuont=3", "stages.scene.scene.photos.cuont", "did you mean 'count'"),
+        ("align.chunk_points=lots", "stages.align.chunk_points", "expected an integer"),
+        ("align.bin_deg=0.07", "stages.align.bin_deg", "must divide 90"),
+    ],
+)
+def test_demo_config_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], override: str, key: str, expected: str
+) -> None:
+    out = tmp_path / "run"
+    code = main(["run", str(DEMO), "--out", str(out), "--set", override])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith(f"fusion: error: demo.yaml: {key}: "), err
+    assert expected in err[0]
+    assert not out.exists()
+
+
+def test_demo_config_validates(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "validate", str(DEMO)]) == 0
+    text = capsys.readouterr().out
+    assert "align.inputs.lidar <- scene.lidar" in text

@@ -29,13 +29,14 @@ import laspy
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.align.cells import CellMoments, merge_moments, planar_cells
 from fusion.align.chunk import ChunkStats, ChunkTask, YawParams, analyse_xyz_int, voxel_units
 from fusion.align.chunk import analyse_chunk as _analyse_chunk
-from fusion.align.histogram import Peak, find_peak, n_bins
+from fusion.align.histogram import Peak, accumulate, find_peak
 from fusion.atomic import temp_name
 from fusion.errors import AlignmentFailed, InputError
 from fusion.io._las_header import read_raw_header
-from fusion.io.las import _laz_backends, chunk_ranges
+from fusion.io.las import _laz_backends, chunk_ranges, read_xyz_range
 from fusion.parallel import DaskExecutor, LocalExecutor
 from fusion.progress import track
 from fusion.types import Sim3
@@ -54,7 +55,8 @@ class YawEstimate:
         rotation_deg: the rotation about +z (counter-clockwise) that aligns the walls with the
             axes, in (−45°, 45°].
         peak: the histogram peak and its confidence figures.
-        hist: (bins,) the merged folded histogram (weights = occupied voxels of planar cells).
+        hist: (bins,) the merged folded histogram (see :func:`fusion.align.cells.planar_cells`
+            for the weights).
         bin_deg: histogram bin width.
         points: points read.
         voxels: occupied voxels (summed over chunks).
@@ -69,14 +71,14 @@ class YawEstimate:
     yaw_deg: float
     rotation_deg: float
     peak: Peak
-    hist: NDArray[np.int64]
+    hist: NDArray[np.float64]
     bin_deg: float
     points: int
     voxels: int
     cells: int
     wall_cells: int
-    wall_weight: int
-    floor_weight: int
+    wall_weight: float
+    floor_weight: float
     chunks: int
     timings_s: dict[str, float] = field(default_factory=dict)
 
@@ -142,14 +144,16 @@ def _tasks(path: Path, params: YawParams, chunk_points: int) -> list[ChunkTask]:
 
 def _grid_origin(
     path: Path, scale: tuple[float, float, float], offset: tuple[float, float, float]
-) -> tuple[int, int, int] | None:
-    """The header minimum in integer file units (one cell grid for every chunk)."""
+) -> tuple[int, int, int]:
+    """The anchor of the one cell grid every chunk uses, in integer file units: the header's
+    minimum, or the file's first point when the header bounds are not usable."""
     with laspy.open(path) as r:
         mins = np.asarray(r.header.mins, dtype=np.float64)
     q = np.floor((mins - np.asarray(offset)) / np.asarray(scale))
-    if not np.all(np.isfinite(q)) or np.any(np.abs(q) > np.iinfo(np.int32).max):
-        return None
-    return (int(q[0]), int(q[1]), int(q[2]))
+    if np.all(np.isfinite(q)) and np.all(np.abs(q) < np.iinfo(np.int32).max):
+        return (int(q[0]), int(q[1]), int(q[2]))
+    first = read_xyz_range(path, 0, 1)[:, 0]
+    return (int(first[0]), int(first[1]), int(first[2]))
 
 
 def analyse_file(
@@ -169,7 +173,7 @@ def analyse_file(
     t0 = time.perf_counter()
     tasks = _tasks(p, params, chunk_points)
     results = executor.map(_analyse_chunk, tasks, describe=ChunkTask.describe)
-    return _estimate(p, results, len(tasks), params, t0)
+    return _estimate(p, results, len(tasks), params, t0, np.asarray(tasks[0].scale))
 
 
 def analyse_cloud(
@@ -205,56 +209,79 @@ def analyse_cloud(
     xyz_int = np.ascontiguousarray(q.astype(np.int32).T)
     scale = np.full(3, quantum_m)
     ranges = chunk_ranges(xyz_int.shape[1], chunk_points)
-    origin = np.zeros(3, np.int64)
     stats = (
-        analyse_xyz_int(np.ascontiguousarray(xyz_int[:, s : s + c]), scale, params, s, origin)
+        analyse_xyz_int(np.ascontiguousarray(xyz_int[:, s : s + c]), scale, params, (0, 0, 0), s)
         for s, c in ranges
     )
-    return _estimate(Path(name), stats, len(ranges), params, t0)
+    return _estimate(Path(name), stats, len(ranges), params, t0, scale)
 
 
 def _estimate(
-    p: Path, results: Iterable[ChunkStats], n_tasks: int, params: YawParams, t0: float
+    p: Path,
+    results: Iterable[ChunkStats],
+    n_tasks: int,
+    params: YawParams,
+    t0: float,
+    scale: NDArray[np.float64],
 ) -> YawEstimate:
-    hist = np.zeros(n_bins(params.bin_deg), np.int64)
-    total = ChunkStats(start=0, count=0)
+    merged = CellMoments.empty()
+    pending: list[CellMoments] = []
+    pending_rows = 0
+    points = 0
     steps: dict[str, float] = {}
     for stats in track(results, desc="align-axes: analyse", total=n_tasks, unit="chunk"):
-        hist += stats.hist
-        total.count += stats.count
-        total.voxels += stats.voxels
-        total.cells += stats.cells
-        total.wall_cells += stats.wall_cells
-        total.wall_weight += stats.wall_weight
-        total.floor_weight += stats.floor_weight
+        points += stats.count
+        pending.append(stats.moments)
+        pending_rows += len(stats.moments)
+        if pending_rows > _MERGE_ROWS:  # keep the parent's memory bounded by distinct cells
+            merged = merge_moments([merged, *pending])
+            pending, pending_rows = [], 0
         for k, v in stats.timings_s.items():
             steps[f"worker_{k}"] = steps.get(f"worker_{k}", 0.0) + v
-    wall_s = time.perf_counter() - t0
-    diagnostics = {"points": total.count, "cells": total.cells, "wall_cells": total.wall_cells}
-    if total.wall_weight == 0:
+    t_merge = time.perf_counter()
+    merged = merge_moments([merged, *pending])
+    planes = planar_cells(
+        merged,
+        scale,
+        params.voxel_size_m * params.cell_voxels,
+        min_points=params.min_cell_points,
+        min_voxels=params.min_cell_points,
+        max_flatness=params.max_flatness,
+    )
+    nz = np.abs(planes.normals[:, 2])
+    wall = nz < math.sin(math.radians(params.wall_max_tilt_deg))
+    floor = nz > math.cos(math.radians(params.floor_max_tilt_deg))
+    wall_weight = float(planes.weights[wall].sum())
+    hist = accumulate(planes.normals[wall], planes.weights[wall], params.bin_deg)
+    steps["merge_and_planes"] = time.perf_counter() - t_merge
+    diagnostics = {"points": points, "cells": len(merged), "wall_cells": int(wall.sum())}
+    if wall_weight <= 0:
         raise AlignmentFailed(
-            f"{p}: found no wall surfaces (vertical planar patches) among {total.count} points "
-            f"and {total.cells} cells of {params.cell_voxels * params.voxel_size_m:.2f} m; the "
+            f"{p}: found no wall surfaces (vertical planar patches) among {points} points "
+            f"and {len(merged)} cells of {params.cell_voxels * params.voxel_size_m:.2f} m; the "
             f"cloud may be flat, empty of structure, or not z-up",
             diagnostics,
         )
     peak = find_peak(hist, params.bin_deg)
-    steps["analysis_wall"] = wall_s
+    steps["analysis_wall"] = time.perf_counter() - t0
     return YawEstimate(
         yaw_deg=peak.angle_deg,
         rotation_deg=rotation_for_yaw(peak.angle_deg),
         peak=peak,
         hist=hist,
         bin_deg=params.bin_deg,
-        points=total.count,
-        voxels=total.voxels,
-        cells=total.cells,
-        wall_cells=total.wall_cells,
-        wall_weight=total.wall_weight,
-        floor_weight=total.floor_weight,
+        points=points,
+        voxels=int(merged.voxels.sum()),
+        cells=len(merged),
+        wall_cells=int(wall.sum()),
+        wall_weight=wall_weight,
+        floor_weight=float(planes.weights[floor].sum()),
         chunks=n_tasks,
         timings_s=steps,
     )
+
+
+_MERGE_ROWS = 2_000_000
 
 
 def check_estimate(path: Path, est: YawEstimate, min_confidence: float) -> None:

@@ -41,12 +41,12 @@ def fold_deg(normals: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def accumulate(
-    normals: NDArray[np.float64], weights: NDArray[np.int64], bin_deg: float
-) -> NDArray[np.int64]:
-    """The folded histogram (counts per bin, int64) of weighted normals."""
+    normals: NDArray[np.float64], weights: NDArray[np.float64], bin_deg: float
+) -> NDArray[np.float64]:
+    """The folded histogram (summed weight per bin) of weighted normals."""
     nb = n_bins(bin_deg)
     bins = np.minimum((fold_deg(normals) / bin_deg).astype(np.int64), nb - 1)
-    return np.bincount(bins, weights=weights, minlength=nb).round().astype(np.int64)
+    return np.bincount(bins, weights=weights, minlength=nb).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class Peak:
     second_ratio: float
     prominence: float
     confidence: float
-    total_weight: int
+    total_weight: float
 
 
 def _circular_smooth(hist: NDArray[np.float64], sigma_bins: float) -> NDArray[np.float64]:
@@ -106,7 +106,7 @@ def _circ_dist_bins(a: NDArray[np.int64] | int, b: int, n: int) -> NDArray[np.in
 
 
 def find_peak(
-    hist: NDArray[np.int64],
+    hist: NDArray[np.float64],
     bin_deg: float,
     *,
     smooth_deg: float = 0.2,
@@ -121,7 +121,7 @@ def find_peak(
         ValueError: the histogram is empty.
     """
     n = len(hist)
-    total = int(hist.sum())
+    total = float(hist.sum())
     if total <= 0:
         raise ValueError("the yaw histogram is empty (no wall normals)")
     h = hist.astype(np.float64)

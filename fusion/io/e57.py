@@ -20,7 +20,7 @@ import numpy as np
 
 from fusion.errors import InputError, MissingDependency
 from fusion.geometry import rotation_from_quaternion
-from fusion.io._colour import to_uint8_colour
+from fusion.io._common import to_uint8_colour
 from fusion.io._registry import register_reader
 from fusion.types import F64, U8, Cloud
 

@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, DTypeLike
 
 from fusion.atomic import temp_name
 from fusion.errors import InputError
-from fusion.io._colour import to_uint8_colour
-from fusion.io._las_header import read_raw_header
+from fusion.io._common import to_uint8_colour
+from fusion.io._las_header import RawLasHeader, read_raw_header
 from fusion.io._registry import register_reader, register_writer
 from fusion.types import Cloud
 
@@ -443,6 +443,18 @@ register_writer("laz", write_las)
 # --------------------------------------------------------------------------- index-range access
 
 
+def _checked_range(p: Path, start: int, count: int) -> RawLasHeader:
+    raw = read_raw_header(p)
+    if start < 0 or count < 0 or start + count > raw.point_count:
+        raise InputError(
+            p,
+            f"point range [{start}, {start + count}) is outside the file's "
+            f"{raw.point_count} points",
+            field="points",
+        )
+    return raw
+
+
 def raw_record_dtype(record_length: int) -> np.dtype:
     """A structured dtype exposing the int32 ``X, Y, Z`` of LAS point records of any format.
 
@@ -470,14 +482,7 @@ def read_xyz_range(path: str | os.PathLike[str], start: int, count: int) -> np.n
         InputError: malformed file or a range outside the file's points.
     """
     p = Path(path)
-    raw = read_raw_header(p)
-    if start < 0 or count < 0 or start + count > raw.point_count:
-        raise InputError(
-            p,
-            f"point range [{start}, {start + count}) is outside the file's "
-            f"{raw.point_count} points",
-            field="points",
-        )
+    raw = _checked_range(p, start, count)
     if not raw.compressed:
         mm = np.memmap(
             p,
@@ -516,14 +521,7 @@ def read_records_range(
         InputError: malformed file, corrupt compressed data, or a range outside the file.
     """
     p = Path(path)
-    raw = read_raw_header(p)
-    if start < 0 or count < 0 or start + count > raw.point_count:
-        raise InputError(
-            p,
-            f"point range [{start}, {start + count}) is outside the file's "
-            f"{raw.point_count} points",
-            field="points",
-        )
+    _checked_range(p, start, count)
     with _open_reader(p, selection, backends) as reader:
         try:
             if start:

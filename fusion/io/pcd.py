@@ -26,7 +26,7 @@ import numpy as np
 
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
-from fusion.io._colour import to_uint8_colour
+from fusion.io._common import open_binary, to_uint8_colour
 from fusion.io._registry import register_reader, register_writer
 from fusion.types import Cloud
 
@@ -108,15 +108,8 @@ def read_pcd_header(path: str | os.PathLike[str]) -> PcdHeader:
         InputError: a missing or malformed header line.
     """
     p = Path(path)
-    with _open(p) as f:
+    with open_binary(p) as f:
         return _parse_header(p, f)
-
-
-def _open(path: Path) -> IO[bytes]:
-    try:
-        return path.open("rb")
-    except OSError as exc:
-        raise InputError(path, f"cannot open file: {exc.strerror or exc}") from exc
 
 
 def _ints(path: Path, key: str, values: list[str]) -> list[int]:
@@ -296,7 +289,7 @@ def read_pcd(path: str | os.PathLike[str]) -> Cloud:
             POINTS records, a corrupt compressed body, or unparsable ASCII values.
     """
     p = Path(path)
-    with _open(p) as f:
+    with open_binary(p) as f:
         header = _parse_header(p, f)
         size = os.fstat(f.fileno()).st_size
         if header.data == "ascii":

@@ -32,7 +32,7 @@ import numpy as np
 
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
-from fusion.io._colour import to_uint8_colour
+from fusion.io._common import open_binary, to_uint8_colour
 from fusion.io._registry import register_reader, register_writer
 from fusion.types import Cloud
 
@@ -161,15 +161,8 @@ def read_ply_header(path: str | os.PathLike[str]) -> PlyHeader:
         InputError: not a PLY file, or a malformed header.
     """
     p = Path(path)
-    with _open(p) as f:
+    with open_binary(p) as f:
         return _parse_header(p, f)
-
-
-def _open(path: Path) -> IO[bytes]:
-    try:
-        return path.open("rb")
-    except OSError as exc:
-        raise InputError(path, f"cannot open file: {exc.strerror or exc}") from exc
 
 
 def _ply_dtype(path: Path, type_name: str, where: str) -> np.dtype[Any]:
@@ -329,7 +322,7 @@ def read_ply(path: str | os.PathLike[str], *, min_opacity: float = 0.1) -> Cloud
     if not 0.0 <= min_opacity <= 1.0:
         raise ValueError(f"min_opacity must be in [0, 1], got {min_opacity}")
     p = Path(path)
-    with _open(p) as f:
+    with open_binary(p) as f:
         header = _parse_header(p, f)
         vertex = _vertex_element(p, header)
         size = os.fstat(f.fileno()).st_size

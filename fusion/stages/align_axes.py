@@ -20,9 +20,9 @@ class AlignAxesConfig(StageConfig):
     voxel_size_m: float = Field(default=0.02, gt=0)
     """Voxel edge of the density normalisation, m: a planar cell's weight is its number of
     occupied voxels, so densely scanned areas near a station do not dominate."""
-    cell_voxels: int = Field(default=16, gt=0)
+    cell_voxels: int = Field(default=32, gt=0)
     """Edge of the grid cells whose points define one plane normal, in voxels (a power of two;
-    16 × 2 cm = 32 cm). Normals come from PCA of all points inside each cell's inscribed
+    32 × 2 cm = 64 cm). Normals come from PCA of all points inside each cell's inscribed
     sphere (grid neighbourhoods: one sort per chunk, no KD-tree)."""
     min_cell_points: int = Field(default=12, gt=2)
     """Cells with fewer points are not used."""

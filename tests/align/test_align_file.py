@@ -62,17 +62,11 @@ def test_chunked_analysis_matches_one_chunk(room_las: Path) -> None:
         whole = analyse_file(room_las, YawParams(), ex, chunk_points=10**9)
         chunked = analyse_file(room_las, YawParams(), ex, chunk_points=25_000)
     assert chunked.chunks == 16 and whole.chunks == 1
-    assert abs(chunked.yaw_deg - whole.yaw_deg) < 0.005
-    # Every chunk uses the same cell grid (anchored at the file's minimum), so only cells cut
-    # by the 15 chunk seams differ (points in scan order: each chunk is a sector of the room).
-    l1 = np.abs(chunked.hist - whole.hist).sum() / whole.hist.sum()
-    l1_1deg = np.abs(chunked.hist.reshape(-1, 100).sum(1) - whole.hist.reshape(-1, 100).sum(1))
-    assert l1 < 0.15, l1
-    assert l1_1deg.sum() / whole.hist.sum() < 0.05
-    assert abs(chunked.wall_weight - whole.wall_weight) / whole.wall_weight < 0.02
-    with LocalExecutor(0) as ex:
-        two = analyse_file(room_las, YawParams(), ex, chunk_points=200_000)
-    assert np.abs(two.hist - whole.hist).sum() / whole.hist.sum() < 0.01
+    # Cell moments are added across chunks exactly, so the planes, weights and histogram are
+    # those of the single batch; only occupancy (a support filter) is summed, not united.
+    assert chunked.yaw_deg == pytest.approx(whole.yaw_deg, abs=1e-9)
+    np.testing.assert_allclose(chunked.hist, whole.hist, rtol=1e-9, atol=1e-9)
+    assert chunked.voxels >= whole.voxels
 
 
 def test_local_and_dask_executors_give_identical_results(room_las: Path, tmp_path: Path):

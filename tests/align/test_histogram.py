@@ -9,7 +9,7 @@ from fusion.align.histogram import accumulate, find_peak, fold_deg, n_bins
 def _hist_from_angles(angles_deg: np.ndarray, bin_deg: float = 0.01) -> np.ndarray:
     rad = np.radians(angles_deg)
     normals = np.stack([np.cos(rad), np.sin(rad), np.zeros_like(rad)], axis=1)
-    return accumulate(normals, np.ones(len(rad), np.int64), bin_deg)
+    return accumulate(normals, np.ones(len(rad)), bin_deg)
 
 
 def test_fold_maps_the_four_wall_directions_to_one_angle() -> None:
@@ -50,4 +50,4 @@ def test_second_peak_is_reported() -> None:
 
 def test_empty_histogram_raises() -> None:
     with pytest.raises(ValueError, match="empty"):
-        find_peak(np.zeros(9000, np.int64), 0.01)
+        find_peak(np.zeros(9000), 0.01)

@@ -1,12 +1,15 @@
-"""Colour conversion shared by the readers: any channel type to (N, 3) uint8."""
+"""Helpers shared by the readers: opening files with a clear error, colour conversion."""
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from pathlib import Path
+from typing import IO
 
 import numpy as np
 
+from fusion.errors import InputError
 from fusion.types import U8
 
 log = logging.getLogger(__name__)
@@ -36,3 +39,11 @@ def to_uint8_colour(channels: Sequence[np.ndarray]) -> U8:
     if arr.dtype.itemsize > 1 and ints.size and ints.max() > 255:
         ints = ints >> 8
     return np.clip(ints, 0, 255).astype(np.uint8)
+
+
+def open_binary(path: Path) -> IO[bytes]:
+    """Open ``path`` for binary reading; an OS error becomes an :class:`InputError`."""
+    try:
+        return path.open("rb")
+    except OSError as exc:
+        raise InputError(path, f"cannot open file: {exc.strerror or exc}") from exc
