@@ -202,7 +202,11 @@ def _cmd_align_axes(args: argparse.Namespace) -> int:
         max_in_flight=args.max_in_flight,
         address=args.address,
     )
-    params = YawParams(voxel_size_m=args.voxel_size, sample_step=args.sample_step)
+    if args.cell_voxels < 1 or args.cell_voxels & (args.cell_voxels - 1):
+        raise ConfigError(f"--cell-voxels must be a power of two, got {args.cell_voxels}")
+    params = YawParams(
+        voxel_size_m=args.voxel_size, cell_voxels=args.cell_voxels, sample_step=args.sample_step
+    )
     with make_executor(executor_cfg) as executor:
         out = align_axes(
             src,
@@ -212,6 +216,7 @@ def _cmd_align_axes(args: argparse.Namespace) -> int:
             params=params,
             chunk_points=args.chunk_points,
             min_confidence=args.min_confidence,
+            min_wall_cells=args.min_wall_cells,
             pivot=tuple(args.pivot) if args.pivot else None,
         )
     est = out.estimate
@@ -339,6 +344,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--min-confidence", type=float, default=0.3, help="refuse to rotate below this confidence"
     )
     p.add_argument("--voxel-size", type=float, default=0.02, help="density voxel edge, m")
+    p.add_argument(
+        "--cell-voxels",
+        type=int,
+        default=32,
+        help="plane cell edge in voxels (a power of two; smaller for sparse clouds)",
+    )
+    p.add_argument(
+        "--min-wall-cells",
+        type=int,
+        default=20,
+        help="refuse to rotate with fewer planar wall cells than this",
+    )
     p.add_argument(
         "--sample-step",
         type=int,

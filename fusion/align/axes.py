@@ -284,13 +284,23 @@ def _estimate(
 _MERGE_ROWS = 2_000_000
 
 
-def check_estimate(path: Path, est: YawEstimate, min_confidence: float) -> None:
-    """Refuse a low-confidence yaw; warn when no horizontal surfaces suggest z is not up.
+def check_estimate(
+    path: Path, est: YawEstimate, min_confidence: float, min_wall_cells: int = 20
+) -> None:
+    """Refuse a yaw with too little evidence or low confidence; warn when z may not be up.
 
     Raises:
-        AlignmentFailed: confidence below ``min_confidence``, with the figures in the message.
+        AlignmentFailed: fewer than ``min_wall_cells`` wall cells, or confidence below
+            ``min_confidence``, with the figures in the message.
     """
     p = est.peak
+    if est.wall_cells < min_wall_cells:
+        raise AlignmentFailed(
+            f"{path}: only {est.wall_cells} wall cells (planar vertical patches) were found, "
+            f"fewer than min_wall_cells={min_wall_cells}: too little evidence for a yaw; for a "
+            f"small or sparse cloud use smaller cells (cell_voxels=8 or 16)",
+            est.to_dict(),
+        )
     if p.confidence < min_confidence:
         second = (
             ""

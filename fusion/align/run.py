@@ -51,6 +51,7 @@ def align_axes(
     params: YawParams | None = None,
     chunk_points: int = 2_000_000,
     min_confidence: float = 0.3,
+    min_wall_cells: int = 20,
     pivot: tuple[float, float, float] | None = None,
 ) -> AlignOutputs:
     """Find the building's yaw in ``src`` and (unless ``dst`` is None) write the rotated cloud.
@@ -87,10 +88,11 @@ def align_axes(
         "pivot": centre.tolist(),
         "T_aligned_input": T.to_dict(),
         "min_confidence": min_confidence,
+        "min_wall_cells": min_wall_cells,
         "parameters": params.__dict__,
         "chunk_points": chunk_points,
     }
-    check_estimate(src_p, est, min_confidence)
+    check_estimate(src_p, est, min_confidence, min_wall_cells)
     png = plot_yaw_histogram(est, side / "yaw_histogram.png", title=src_p.name)
     yaw_json = side / "yaw.json"
     out = None

@@ -37,6 +37,8 @@ class AlignAxesConfig(StageConfig):
     min_confidence: float = Field(default=0.3, ge=0, le=1)
     """Refuse to rotate below this confidence (share of wall weight within ±1° of the peak ×
     (1 − relative height of the second peak))."""
+    min_wall_cells: int = Field(default=20, ge=1)
+    """Refuse to rotate when fewer planar wall cells than this were found."""
     pivot: tuple[float, float, float] | None = None
     """Point the rotation is about (file coordinates); unset: the header's bounding-box centre."""
     output_format: Literal["same", "las", "laz"] = "same"
@@ -95,6 +97,7 @@ class AlignAxesStage(Stage):
                 params=params,
                 chunk_points=cfg.chunk_points,
                 min_confidence=cfg.min_confidence,
+                min_wall_cells=cfg.min_wall_cells,
                 pivot=cfg.pivot,
             )
         est = out.estimate
