@@ -12,9 +12,23 @@ from pathlib import Path
 
 
 class FusionError(Exception):
-    """Base of every error fusion raises on purpose. ``exit_code`` is the CLI's exit status."""
+    """Base of every error fusion raises on purpose. ``exit_code`` is the CLI's exit status.
+
+    Errors cross process boundaries (worker → parent) intact: pickling rebuilds them from the
+    finished message and their attributes rather than from ``__init__``'s arguments.
+    """
 
     exit_code: int = 1
+
+    def __reduce__(self) -> tuple[object, ...]:
+        return (_rebuild, (type(self), str(self), dict(self.__dict__)))
+
+
+def _rebuild(cls: type[FusionError], message: str, state: dict[str, object]) -> FusionError:
+    err = cls.__new__(cls)
+    Exception.__init__(err, message)
+    err.__dict__.update(state)
+    return err
 
 
 class ConfigError(FusionError):

@@ -137,3 +137,23 @@ def test_registration_result_to_dict() -> None:
     r = RegistrationResult(Sim3.identity(), True, 3, 0.9, 0.01, 0.5, {"x": 1})
     d = r.to_dict()
     assert d["converged"] is True and d["T_target_source"]["scale"] == 1.0
+
+
+def test_open3d_round_trip() -> None:
+    from fusion.o3d import from_open3d, to_open3d
+
+    rng = np.random.default_rng(2)
+    n = rng.normal(size=(50, 3))
+    c = Cloud(
+        xyz=rng.normal(size=(50, 3)),
+        rgb=rng.integers(0, 256, (50, 3)),
+        normals=n / np.linalg.norm(n, axis=1, keepdims=True),
+    )
+    back = from_open3d(to_open3d(c))
+    np.testing.assert_array_equal(back.xyz, c.xyz)
+    assert back.rgb is not None and c.rgb is not None and c.normals is not None
+    np.testing.assert_array_equal(back.rgb, c.rgb)
+    assert back.normals is not None
+    np.testing.assert_allclose(back.normals, c.normals, atol=1e-7)
+    plain = from_open3d(to_open3d(Cloud(xyz=c.xyz)))
+    assert plain.rgb is None and plain.normals is None

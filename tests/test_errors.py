@@ -1,0 +1,41 @@
+from __future__ import annotations
+
+import pickle
+
+import pytest
+
+from fusion.errors import (
+    EXIT_CODES,
+    AlignmentFailed,
+    ConfigError,
+    FusionError,
+    InputError,
+    MissingDependency,
+    RegistrationFailed,
+)
+
+
+@pytest.mark.parametrize(
+    "err",
+    [
+        InputError("scan.las", "truncated", field="header.point_count", expected="more bytes"),
+        ConfigError("expected a positive integer, got -3", file="demo.yaml", key="stages.a.n"),
+        AlignmentFailed("no walls", {"cells": 3}),
+        RegistrationFailed("fitness 0.1 < 0.5", {"fitness": 0.1}),
+        MissingDependency("torch", "learned", "the deepgmr registrator"),
+    ],
+)
+def test_errors_survive_pickling_between_processes(err: FusionError) -> None:
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is type(err)
+    assert str(back) == str(err)
+    assert back.__dict__ == err.__dict__
+    assert back.exit_code == err.exit_code
+
+
+def test_messages_name_file_field_and_expectation() -> None:
+    e = InputError("scan.las", "truncated", field="header.point_count", expected="more bytes")
+    assert str(e) == "scan.las: header.point_count: truncated (expected more bytes)"
+    assert str(ConfigError("bad", file="/x/demo.yaml", key="a.b")) == "demo.yaml: a.b: bad"
+    assert "pip install 'fusion[learned]'" in str(MissingDependency("torch", "learned", "x"))
+    assert EXIT_CODES["config"] == 2 and EXIT_CODES["input"] == 3
