@@ -194,6 +194,8 @@ def main() -> int:
             ("points", "points", ",d"),
             ("wall_s", "wall s", ".2f"),
             ("mpts_s", "M pts/s", ".2f"),
+            ("analysis_s", "pass s", ".2f"),
+            ("pass_mpts_s", "pass M pts/s", ".1f"),
             ("peak_rss_mb", "peak MiB", ".0f"),
             ("true_yaw", "true yaw", ".3f"),
             ("yaw_deg", "found yaw", ".4f"),
