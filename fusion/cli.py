@@ -247,11 +247,21 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every sub-command and its documented options."""
     from fusion import __version__
 
-    common = argparse.ArgumentParser(add_help=False)
-    g = common.add_argument_group("output")
-    g.add_argument("-q", "--quiet", action="store_true", help="no progress bars, warnings only")
-    g.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    g.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    def output_options(defaults: bool) -> argparse.ArgumentParser:
+        # Sub-commands must not reset what was given before the sub-command name
+        # (`fusion -q run ...`), so there the options have no default.
+        kw: dict[str, object] = {} if defaults else {"default": argparse.SUPPRESS}
+        p = argparse.ArgumentParser(add_help=False)
+        g = p.add_argument_group("output")
+        g.add_argument(
+            "-q", "--quiet", action="store_true", help="no progress bars, warnings only", **kw
+        )  # type: ignore[arg-type]
+        g.add_argument("-v", "--verbose", action="store_true", help="log debug messages", **kw)  # type: ignore[arg-type]
+        g.add_argument("--debug", action="store_true", help="show tracebacks on errors", **kw)  # type: ignore[arg-type]
+        return p
+
+    top_options = output_options(True)
+    common = output_options(False)
 
     parser = argparse.ArgumentParser(
         prog="fusion",
@@ -259,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
         "with accuracy figures.",
         epilog="Exit codes: " + ", ".join(f"{v} {k}" for k, v in EXIT_CODES.items()),
         formatter_class=_Formatter,
-        parents=[common],
+        parents=[top_options],
     )
     parser.add_argument("--version", action="version", version=f"fusion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -330,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="input LAS/LAZ, streamed (or a smaller PLY/PCD/E57 read whole); never modified",
     )
     p.add_argument("output", nargs="?", help="output cloud (omit with --analyse-only)")
-    p.add_argument("--chunk-points", type=int, default=2_000_000, help="points per chunk")
+    p.add_argument("--chunk-points", type=int, default=1_000_000, help="points per chunk")
     p.add_argument("--workers", type=int, default=2, help="worker processes (local executor)")
     p.add_argument("--max-in-flight", type=int, default=4, help="most chunks queued or running")
     p.add_argument(

@@ -10,15 +10,30 @@ from types import TracebackType
 import psutil
 
 
+def _memory_bytes(p: psutil.Process) -> int:
+    """Proportional set size where the OS reports it (Linux), else resident set size.
+
+    PSS splits pages shared between processes (forked workers share their parent's pages
+    copy-on-write) among them, so the sum over a process tree counts every page once; a sum
+    of RSS would count shared pages once per process.
+    """
+    try:
+        pss = getattr(p.memory_full_info(), "pss", None)
+    except (psutil.AccessDenied, OSError):
+        pss = None
+    return int(pss) if pss is not None else int(p.memory_info().rss)
+
+
 def tree_rss_bytes(proc: psutil.Process | None = None) -> int:
-    """Resident memory of ``proc`` (default: this process) plus all its descendants, in bytes."""
+    """Memory of ``proc`` (default: this process) plus all its descendants, in bytes
+    (PSS where available, see :func:`_memory_bytes`)."""
     p = proc or psutil.Process()
     total = 0
     try:
-        total += p.memory_info().rss
+        total += _memory_bytes(p)
         for child in p.children(recursive=True):
             try:
-                total += child.memory_info().rss
+                total += _memory_bytes(child)
             except (psutil.NoSuchProcess, psutil.AccessDenied):
                 continue
     except (psutil.NoSuchProcess, psutil.AccessDenied):

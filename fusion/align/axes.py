@@ -161,7 +161,7 @@ def analyse_file(
     params: YawParams,
     executor: LocalExecutor | DaskExecutor,
     *,
-    chunk_points: int = 2_000_000,
+    chunk_points: int = 1_000_000,
 ) -> YawEstimate:
     """The analysis pass over a whole LAS/LAZ file, in chunks on ``executor``.
 
@@ -181,7 +181,7 @@ def analyse_cloud(
     params: YawParams,
     *,
     name: str = "cloud",
-    chunk_points: int = 2_000_000,
+    chunk_points: int = 1_000_000,
     quantum_m: float = 0.001,
 ) -> YawEstimate:
     """The analysis of an in-memory (n, 3) cloud (e.g. read from PLY/PCD), in this process.
@@ -337,7 +337,7 @@ def write_rotated(
     dst: str | os.PathLike[str],
     T_out_in: Sim3,
     *,
-    chunk_points: int = 2_000_000,
+    chunk_points: int = 1_000_000,
     metadata: dict[str, Any] | None = None,
 ) -> int:
     """Stream ``src`` through ``T_out_in`` (a rotation about z) into ``dst``, atomically.

@@ -49,7 +49,7 @@ def align_axes(
     executor: LocalExecutor | DaskExecutor,
     *,
     params: YawParams | None = None,
-    chunk_points: int = 2_000_000,
+    chunk_points: int = 1_000_000,
     min_confidence: float = 0.3,
     min_wall_cells: int = 20,
     pivot: tuple[float, float, float] | None = None,

@@ -32,7 +32,7 @@ class AlignAxesConfig(StageConfig):
     """Planar cells whose normal is within this of horizontal count as walls."""
     bin_deg: float = Field(default=0.01, gt=0, le=1)
     """Histogram bin width, degrees (must divide 90)."""
-    chunk_points: int = Field(default=2_000_000, gt=0)
+    chunk_points: int = Field(default=1_000_000, gt=0)
     """Points per chunk (a chunk is one task for a worker; memory grows with it)."""
     min_confidence: float = Field(default=0.3, ge=0, le=1)
     """Refuse to rotate below this confidence (share of wall weight within ±1° of the peak ×
