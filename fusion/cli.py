@@ -15,6 +15,7 @@ import sys
 import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from fusion.errors import EXIT_CODES, ConfigError, FusionError
 
@@ -250,14 +251,14 @@ def build_parser() -> argparse.ArgumentParser:
     def output_options(defaults: bool) -> argparse.ArgumentParser:
         # Sub-commands must not reset what was given before the sub-command name
         # (`fusion -q run ...`), so there the options have no default.
-        kw: dict[str, object] = {} if defaults else {"default": argparse.SUPPRESS}
+        kw: dict[str, Any] = {} if defaults else {"default": argparse.SUPPRESS}
         p = argparse.ArgumentParser(add_help=False)
         g = p.add_argument_group("output")
         g.add_argument(
             "-q", "--quiet", action="store_true", help="no progress bars, warnings only", **kw
-        )  # type: ignore[arg-type]
-        g.add_argument("-v", "--verbose", action="store_true", help="log debug messages", **kw)  # type: ignore[arg-type]
-        g.add_argument("--debug", action="store_true", help="show tracebacks on errors", **kw)  # type: ignore[arg-type]
+        )
+        g.add_argument("-v", "--verbose", action="store_true", help="log debug messages", **kw)
+        g.add_argument("--debug", action="store_true", help="show tracebacks on errors", **kw)
         return p
 
     top_options = output_options(True)
