@@ -1,0 +1,80 @@
+"""Object sizes: oriented bounding-box extents and named distances, against true sizes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class OrientedBox:
+    """A gravity-aligned oriented bounding box (z up, rotated about z).
+
+    Attributes:
+        centre: (3,) box centre.
+        yaw_deg: rotation of the box's length axis from +x, degrees in [0, 180).
+        extents: (3,) length ≥ width (horizontal) and height, cloud units.
+    """
+
+    centre: F64
+    yaw_deg: float
+    extents: F64
+
+
+def oriented_box(xyz: ArrayLike, *, trim: float = 0.0, step_deg: float = 0.25) -> OrientedBox:
+    """The smallest-area gravity-aligned box of the points' footprint (searching yaw by
+    ``step_deg`` and refining), robust to outliers when ``trim`` > 0 (the share of points
+    ignored at each end of every axis).
+
+    Raises:
+        ValueError: fewer than 3 points.
+    """
+    p = np.asarray(xyz, dtype=np.float64)
+    if len(p) < 3:
+        raise ValueError(f"an oriented box needs at least 3 points, got {len(p)}")
+    lo_q, hi_q = 100 * trim, 100 * (1 - trim)
+
+    def extent(angles: F64) -> tuple[F64, F64, F64]:
+        c, s = np.cos(angles), np.sin(angles)
+        u = p[:, 0:1] * c + p[:, 1:2] * s  # (n, a)
+        v = -p[:, 0:1] * s + p[:, 1:2] * c
+        ulo, uhi = np.percentile(u, [lo_q, hi_q], axis=0)
+        vlo, vhi = np.percentile(v, [lo_q, hi_q], axis=0)
+        return (uhi - ulo) * (vhi - vlo), np.stack([ulo, uhi]), np.stack([vlo, vhi])
+
+    coarse = np.radians(np.arange(0.0, 90.0, max(step_deg, 1.0)))
+    area, _, _ = extent(coarse)
+    best = coarse[int(np.argmin(area))]
+    fine = best + np.radians(np.arange(-1.0, 1.0 + 1e-9, step_deg / 5))
+    area, _, _ = extent(fine)
+    a = float(fine[int(np.argmin(area))])
+    _, us, vs = extent(np.array([a]))
+    if vs[1, 0] - vs[0, 0] > us[1, 0] - us[0, 0]:  # the first axis is the length
+        a += np.pi / 2
+        _, us, vs = extent(np.array([a]))
+    zlo, zhi = np.percentile(p[:, 2], [lo_q, hi_q])
+    c, s = np.cos(a), np.sin(a)
+    uc, vc = (us[0, 0] + us[1, 0]) / 2, (vs[0, 0] + vs[1, 0]) / 2
+    centre = np.array([uc * c - vc * s, uc * s + vc * c, (zlo + zhi) / 2])
+    extents = np.array([us[1, 0] - us[0, 0], vs[1, 0] - vs[0, 0], zhi - zlo])
+    return OrientedBox(centre=centre, yaw_deg=float(np.degrees(a) % 180.0), extents=extents)
+
+
+def size_errors(measured: ArrayLike, true: ArrayLike) -> list[dict[str, float]]:
+    """Per dimension: measured, true, absolute and percentage difference (as the seed's
+    Table 2)."""
+    m = np.asarray(measured, dtype=np.float64)
+    t = np.asarray(true, dtype=np.float64)
+    return [
+        {
+            "measured": float(a),
+            "true": float(b),
+            "abs_diff": float(a - b),
+            "pct_diff": float(100.0 * (a - b) / b) if b else float("nan"),
+        }
+        for a, b in zip(m, t, strict=True)
+    ]
