@@ -20,3 +20,9 @@ stages:
   align:
     type: align_axes           # input 'lidar' binds to scene.lidar
     min_confidence: 0.3
+  metrics:
+    type: metrics              # kNN, covariance features, object sizes against the truth
+    inputs: {cloud: align.lidar, truth: scene.truth}
+  report:
+    type: report               # runs/demo/report/report.html: open it in a browser
+    inputs: {cloud: align.lidar}

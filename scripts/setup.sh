@@ -25,6 +25,17 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   fi
 fi
 
+# 2b. Headless Chromium, with which the tests render the HTML report (they skip without it).
+if ! command -v chromium >/dev/null 2>&1; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    say "installing chromium (headless browser for the HTML report tests)"
+    { apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } \
+      || say "could not install chromium: the report rendering tests will be skipped"
+  else
+    say "chromium is missing: the report rendering tests will be skipped (sudo apt-get install chromium)"
+  fi
+fi
+
 # 3. The virtual environment.
 if [ ! -x .venv/bin/python ]; then
   say "creating .venv"

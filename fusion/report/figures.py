@@ -1,0 +1,74 @@
+"""Static figures of the report, rendered with matplotlib (Agg) into PNG bytes."""
+
+from __future__ import annotations
+
+import base64
+import io
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def _plt():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def png_data_uri(png: bytes) -> str:
+    """``data:image/png;base64,...`` for embedding in HTML."""
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def _save(fig: object) -> bytes:
+    plt = _plt()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)  # type: ignore[attr-defined]
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _colours(rgb: NDArray[np.uint8] | None, z: NDArray[np.float64]) -> NDArray[np.float64]:
+    return rgb.astype(np.float64) / 255.0 if rgb is not None else z
+
+
+def cloud_views(xyz: NDArray[np.float64], rgb: NDArray[np.uint8] | None, title: str) -> bytes:
+    """Top (x–y) and side (x–z) views of (n, 3) points, coloured by rgb or by height."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
+    c = _colours(rgb, xyz[:, 2])
+    a.scatter(xyz[:, 0], xyz[:, 1], c=c, s=0.3, linewidths=0, cmap="viridis")
+    a.set_aspect("equal")
+    a.set_title(f"{title}: top view")
+    a.set_xlabel("x")
+    a.set_ylabel("y")
+    order = np.argsort(xyz[:, 1])[::-1]  # draw far points first
+    b.scatter(xyz[order, 0], xyz[order, 2], c=c[order], s=0.3, linewidths=0, cmap="viridis")
+    b.set_aspect("equal")
+    b.set_title(f"{title}: side view")
+    b.set_xlabel("x")
+    b.set_ylabel("z")
+    fig.tight_layout()
+    return _save(fig)
+
+
+def histogram(values: NDArray[np.float64], title: str, xlabel: str, bins: int = 80) -> bytes:
+    """A histogram of ``values`` with its mean and median marked."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    v = values[np.isfinite(values)]
+    ax.hist(v, bins=bins, color="#4477aa")
+    if len(v):
+        ax.axvline(float(np.mean(v)), color="#cc3311", lw=1, label=f"mean {np.mean(v):.4g}")
+        ax.axvline(
+            float(np.median(v)), color="#ee7733", lw=1, ls="--", label=f"median {np.median(v):.4g}"
+        )
+        ax.legend(fontsize=8)
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("points")
+    fig.tight_layout()
+    return _save(fig)
