@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any, ClassVar
+from typing import ClassVar
 
-import numpy as np
 from pydantic import Field
 
 from fusion.atomic import write_json_atomic
 from fusion.config import StageConfig
-from fusion.errors import InputError
-from fusion.metrics import cloud_to_cloud, feature_stats, knn_stats, oriented_box, size_errors
-from fusion.metrics.sample import read_subsample
+from fusion.metrics.evaluate import MetricsOptions, evaluate, summary
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
 
@@ -49,66 +45,19 @@ class MetricsStage(Stage):
         """Compute every metric the inputs allow and write metrics.json."""
         cfg = ctx.config
         assert isinstance(cfg, MetricsConfig)
-        cloud, total = read_subsample(
-            ctx.inputs["cloud"], cfg.max_points, seed=ctx.seed, keep_attributes=("object_id",)
+        options = MetricsOptions(
+            k=cfg.k,
+            feature_k=cfg.feature_k,
+            max_points=cfg.max_points,
+            tau_m=cfg.tau_m,
+            object_sizes=cfg.object_sizes,
+            seed=ctx.seed,
         )
-        if len(cloud) <= cfg.k:
-            raise InputError(
-                ctx.inputs["cloud"],
-                f"{len(cloud)} points: too few for metrics with k={cfg.k}",
-                field="points",
-            )
-        result: dict[str, Any] = {
-            "cloud": str(ctx.inputs["cloud"]),
-            "points": total,
-            "evaluated_points": len(cloud),
-            "knn": knn_stats(cloud.xyz, cfg.k).to_dict(),
-            "features": feature_stats(cloud.xyz, cfg.feature_k).to_dict(),
-        }
-        if "reference" in ctx.inputs:
-            result["c2c"] = _c2c(cloud.xyz, ctx.inputs["reference"], cfg, ctx.seed)
-        if "truth" in ctx.inputs and cfg.object_sizes and "object_id" in cloud.attributes:
-            result["objects"] = _object_sizes(
-                cloud.xyz, cloud.attributes["object_id"], ctx.inputs["truth"]
-            )
+        result = evaluate(
+            ctx.inputs["cloud"],
+            options,
+            reference=ctx.inputs.get("reference"),
+            truth=ctx.inputs.get("truth"),
+        )
         out = write_json_atomic(ctx.out_dir / "metrics.json", result)
-        summary = {"knn_mean": result["knn"]["mean"], "knn_std": result["knn"]["std"]}
-        if "c2c" in result:
-            summary.update(fscore=result["c2c"]["fscore"], chamfer=result["c2c"]["chamfer"])
-        for obj in result.get("objects", []):
-            summary[f"{obj['name']}_length_pct_diff"] = obj["sizes"][0]["pct_diff"]
-        return StageResult(artefacts={"metrics": out}, metrics=summary)
-
-
-def _c2c(xyz: np.ndarray, reference: Path, cfg: MetricsConfig, seed: int) -> dict[str, Any]:
-    ref, _ = read_subsample(reference, cfg.max_points, seed=seed + 1)
-    if len(ref) < 2:
-        raise InputError(reference, "the reference has fewer than 2 points", field="points")
-    tau = cfg.tau_m
-    if tau is None:
-        tau = 5.0 * knn_stats(ref.xyz, 1).percentiles[50]
-    return cloud_to_cloud(xyz, ref.xyz, tau).to_dict()
-
-
-def _object_sizes(xyz: np.ndarray, ids: np.ndarray, truth_path: Path) -> list[dict[str, Any]]:
-    from fusion.synth import load_truth
-
-    truth = load_truth(truth_path)
-    rows = []
-    for obj in truth.data["objects"]:
-        mask = ids == obj["id"]
-        if mask.sum() < 3:
-            continue
-        box = oriented_box(xyz[mask], trim=0.001)
-        true = [obj["size"]["length"], obj["size"]["width"], obj["size"]["height"]]
-        rows.append(
-            {
-                "name": obj["name"],
-                "id": obj["id"],
-                "points": int(mask.sum()),
-                "extents": box.extents.tolist(),
-                "yaw_deg": box.yaw_deg,
-                "sizes": size_errors(box.extents, true),
-            }
-        )
-    return rows
+        return StageResult(artefacts={"metrics": out}, metrics=summary(result))
