@@ -70,7 +70,10 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
     if "c2c" in result:
         out.update(fscore=result["c2c"]["fscore"], chamfer=result["c2c"]["chamfer"])
     for obj in result.get("objects", []):
-        out[f"{obj['name']}_length_pct_diff"] = obj["sizes"][0]["pct_diff"]
+        for dim, row in zip(("length", "width", "height"), obj["sizes"], strict=True):
+            out[f"{obj['name']}.{dim}_m"] = row["measured"]
+            out[f"{obj['name']}.{dim}_true_m"] = row["true"]
+            out[f"{obj['name']}.{dim}_pct_diff"] = row["pct_diff"]
     return out
 
 
