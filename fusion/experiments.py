@@ -58,8 +58,12 @@ class ExperimentsConfig(StrictModel):
     """Runs executed at the same time."""
     scenes: dict[str, dict[str, Any]] = Field(min_length=1)
     """Scene name → overrides (key path → value) applied to the base config."""
-    variants: dict[str, dict[str, Any]] = Field(default_factory=lambda: {"default": {}})
+    variants: dict[str, dict[str, Any]] = Field(default_factory=lambda: _default_variants())
     """Variant name → overrides applied after the scene's."""
+
+
+def _default_variants() -> dict[str, dict[str, Any]]:
+    return {"default": {}}
 
 
 @dataclass(frozen=True)

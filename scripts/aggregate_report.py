@@ -15,7 +15,6 @@ import html
 import io
 import re
 import sys
-from pathlib import Path
 from typing import Any
 
 from fusion.atomic import write_text_atomic
