@@ -26,6 +26,11 @@ class MetricsOptions:
     tau_m: float | None = None
     object_sizes: bool = True
     seed: int = 0
+    workers: int = 2
+
+
+FEATURE_SAMPLE = 500_000
+"""Points of the subsample used for features, sizes and C2C when every point is evaluated."""
 
 
 def evaluate(
@@ -41,8 +46,14 @@ def evaluate(
     Raises:
         InputError: unreadable inputs, or too few points.
     """
+    every_point = options.max_points == 0 and cloud_path.suffix.lower() in (".las", ".laz")
+    # Every point of a LAS file: kNN statistics by tiles (bounded memory); the features, the
+    # sizes and the cloud-to-cloud figures then use a subsample of FEATURE_SAMPLE points.
     cloud, total = read_subsample(
-        cloud_path, options.max_points, seed=options.seed, keep_attributes=("object_id",)
+        cloud_path,
+        FEATURE_SAMPLE if every_point else options.max_points,
+        seed=options.seed,
+        keep_attributes=("object_id",),
     )
     if len(cloud) <= options.k:
         raise InputError(
@@ -53,10 +64,18 @@ def evaluate(
     result: dict[str, Any] = {
         "cloud": str(cloud_path),
         "points": total,
-        "evaluated_points": len(cloud),
-        "knn": knn_stats(cloud.xyz, options.k).to_dict(),
-        "features": feature_stats(cloud.xyz, options.feature_k).to_dict(),
+        "evaluated_points": total if every_point else len(cloud),
     }
+    if every_point:
+        from fusion.metrics.tiled import knn_stats_tiled
+        from fusion.parallel import LocalExecutor
+
+        with LocalExecutor(options.workers, max_in_flight=options.workers) as ex:
+            stats, tiles = knn_stats_tiled(cloud_path, ex, k=options.k)
+        result["knn"] = {**stats.to_dict(), "tiles": tiles}
+    else:
+        result["knn"] = knn_stats(cloud.xyz, options.k).to_dict()
+    result["features"] = feature_stats(cloud.xyz, options.feature_k).to_dict()
     if reference is not None:
         result["c2c"] = _c2c(cloud.xyz, reference, options)
     if truth is not None and options.object_sizes and "object_id" in cloud.attributes:

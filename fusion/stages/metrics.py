@@ -21,8 +21,9 @@ class MetricsConfig(StageConfig):
     feature_k: int = Field(default=20, ge=3)
     """Neighbours of the covariance (eigenvalue) features."""
     max_points: int = Field(default=500_000, ge=0)
-    """Evaluate a uniform random subset of at most this many points (0 = all); LAS files are
-    streamed, so memory stays bounded."""
+    """Evaluate a uniform random subset of at most this many points; 0 = every point (for LAS
+    files the kNN statistics then run by tiles in bounded memory, the other figures on a
+    500,000-point subsample). LAS files are streamed, so memory stays bounded."""
     tau_m: float | None = Field(default=None, gt=0)
     """Threshold of precision / recall / F-score, in the clouds' units; unset: 5 × the
     reference's median nearest-neighbour spacing."""
@@ -52,6 +53,7 @@ class MetricsStage(Stage):
             tau_m=cfg.tau_m,
             object_sizes=cfg.object_sizes,
             seed=ctx.seed,
+            workers=ctx.executor.workers,
         )
         result = evaluate(
             ctx.inputs["cloud"],
