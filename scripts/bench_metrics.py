@@ -5,7 +5,7 @@ Rows (each a fresh process; peak = PSS summed over the process and its workers):
                 tiles with margins on 2 workers, features and sizes on a 500k subsample
   subsample     `fusion metrics FILE` with the default 500k-point subsample
 
-Usage: .venv/bin/python scripts/bench_metrics.py [--points 20000000] [--out bench_out/bench_metrics.json]
+Usage: .venv/bin/python scripts/bench_metrics.py [--points 20000000] [--k 50]
 """
 
 from __future__ import annotations
