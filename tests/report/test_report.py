@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from PIL import Image
+from tiny_scene import tiny_scene
 
 from fusion.pipeline import execute, load_plan
 from fusion.report import Report, to_html
@@ -19,29 +20,7 @@ from fusion.report.view3d import scatter3d_html
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed")
 
-SCENE = {
-    "seed": 5,
-    "building": {
-        "length": 6.0,
-        "width": 5.0,
-        "height": 2.6,
-        "yaw_deg": 17.0,
-        "ground_margin": 1.0,
-        "openings": [],
-    },
-    "objects": [
-        {"name": "bench", "type": "bench", "size": [1.6, 0.4, 0.45], "position": [-1.2, 1.4]},
-        {"name": "statue", "type": "statue", "size": [0.6, 0.5, 1.4], "position": [0.8, -0.6]},
-    ],
-    "target_object": "statue",
-    "lidar": {
-        "format": "las",
-        "angular_resolution_deg": 0.5,
-        "stations": [{"position": [-2.0, -1.5, 1.4]}, {"position": [1.8, 1.2, 1.5]}],
-    },
-    "photos": {"count": 2, "width": 64, "height": 48, "ring_heights": [1.0], "distance": 1.9},
-    "photo_cloud": {"points": 2000},
-}
+SCENE = tiny_scene(seed=5, yaw_deg=17.0, resolution_deg=0.5)
 
 
 @pytest.fixture(scope="module")
