@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import TracebackType
 
 import psutil
@@ -87,3 +88,25 @@ class ResourceMonitor:
     def peak_rss_mb(self) -> float:
         """Peak summed RSS in MiB."""
         return self.peak_rss_bytes / 2**20
+
+
+def check_disk_space(folder: Path | str, need_bytes: int, *, what: str) -> None:
+    """Refuse to start writing ``what`` when ``folder``'s file system has less free space than
+    ``need_bytes`` (plus 1 %).
+
+    Raises:
+        ResourceError: not enough free space, with both figures in the message.
+    """
+    import shutil
+
+    from fusion.errors import ResourceError
+
+    target = Path(folder)
+    while not target.exists() and target != target.parent:
+        target = target.parent
+    free = shutil.disk_usage(target).free
+    if free < need_bytes * 1.01:
+        raise ResourceError(
+            f"{what} needs about {need_bytes / 2**20:,.0f} MiB but only {free / 2**20:,.0f} MiB "
+            f"are free on the file system of {target}"
+        )

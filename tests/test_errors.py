@@ -39,3 +39,13 @@ def test_messages_name_file_field_and_expectation() -> None:
     assert str(ConfigError("bad", file="/x/demo.yaml", key="a.b")) == "demo.yaml: a.b: bad"
     assert "pip install 'fusion[learned]'" in str(MissingDependency("torch", "learned", "x"))
     assert EXIT_CODES["config"] == 2 and EXIT_CODES["input"] == 3
+
+
+def test_disk_space_check_refuses_before_writing(tmp_path) -> None:
+    from fusion.errors import ResourceError
+    from fusion.resources import check_disk_space
+
+    check_disk_space(tmp_path / "new" / "folder", 1024, what="a small file")
+    with pytest.raises(ResourceError, match="needs about .* MiB but only"):
+        check_disk_space(tmp_path, 10**18, what="an exabyte")
+    assert ResourceError("x").exit_code == 7

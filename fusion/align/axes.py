@@ -39,6 +39,7 @@ from fusion.io._las_header import read_raw_header
 from fusion.io.las import _laz_backends, chunk_ranges, read_xyz_range
 from fusion.parallel import DaskExecutor, LocalExecutor
 from fusion.progress import track
+from fusion.resources import check_disk_space
 from fusion.types import Sim3
 
 log = logging.getLogger(__name__)
@@ -352,7 +353,13 @@ def write_rotated(
     src_p, dst_p = Path(src), Path(dst)
     if src_p.resolve() == dst_p.resolve():
         raise InputError(src_p, "output would overwrite the input; inputs are never modified")
-    read_raw_header(src_p)
+    raw = read_raw_header(src_p)
+    # The output has the input's records (compressed LAZ output is smaller: the bound holds).
+    check_disk_space(
+        dst_p.parent,
+        raw.point_count * raw.record_length + raw.offset_to_point_data,
+        what=f"writing {dst_p}",
+    )
     tmp = temp_name(dst_p)
     dst_p.parent.mkdir(parents=True, exist_ok=True)
     try:
