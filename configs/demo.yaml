@@ -17,8 +17,18 @@ stages:
         angular_resolution_deg: 0.25
       photos:
         count: 24
+  frames:
+    type: frames               # the scene's handheld-style video: keep the sharp frames
+    inputs: {video: scene.video}
+    spacing_frames: 3          # the video holds each view for 3 frames (1 sharp, 2 blurred)
+  sfm:
+    type: sfm                  # pycolmap: cameras + a sparse coloured cloud (unscaled frame)
+    inputs: {photos: frames.photos}
+    max_num_features: 4096
+    affine_shape: false
   align:
-    type: align_axes           # input 'lidar' binds to scene.lidar
+    type: align_axes
+    inputs: {lidar: scene.lidar}
     min_confidence: 0.3
   metrics:
     type: metrics              # kNN, covariance features, object sizes against the truth

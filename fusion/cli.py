@@ -237,6 +237,185 @@ def _cmd_align_axes(args: argparse.Namespace) -> int:
     return 0
 
 
+def _options_from_args(model: type, args: argparse.Namespace, flags: dict[str, str]) -> object:
+    """Build an options model from explicit flags and ``--set key=value`` (YAML values)."""
+    import yaml
+    from pydantic import ValidationError
+
+    from fusion.config import validation_to_config_error
+
+    data: dict[str, object] = {}
+    for assignment in args.set or []:
+        key, sep, raw = assignment.partition("=")
+        if not sep:
+            raise ConfigError(f"--set expects key=value, got {assignment!r}")
+        data[key.strip()] = yaml.safe_load(raw) if raw.strip() else None
+    for dest, key in flags.items():
+        value = getattr(args, dest, None)
+        if value is not None:
+            data[key] = value
+    try:
+        return model.model_validate(data)  # type: ignore[attr-defined]
+    except ValidationError as exc:
+        raise validation_to_config_error(exc, model, file=None, prefix=["--set"]) from None
+
+
+def _cmd_frames(args: argparse.Namespace) -> int:
+    from fusion.sfm import FramesOptions, extract_frames
+
+    opts = _options_from_args(
+        FramesOptions,
+        args,
+        {
+            "spacing": "spacing_frames",
+            "max_frames": "max_frames",
+            "focal_35mm": "focal_length_35mm",
+        },
+    )
+    assert isinstance(opts, FramesOptions)
+    out = extract_frames(Path(args.video), Path(args.out), opts, progress=not args.quiet)
+    _out(
+        f"wrote {len(out.frames)} frames ({out.summary['windows']} windows of "
+        f"{opts.spacing_frames} frames) to {out.out_dir}"
+    )
+    return 0
+
+
+def _cmd_sfm(args: argparse.Namespace) -> int:
+    from fusion.sfm import SfmOptions, reconstruct
+
+    opts = _options_from_args(
+        SfmOptions,
+        args,
+        {
+            "downscale": "downscale",
+            "max_image_size": "max_image_size",
+            "matching": "matching",
+            "mapper": "mapper",
+            "threads": "num_threads",
+            "camera_model": "camera_model",
+            "target_crs": "target_crs",
+            "dense": "dense",
+        },
+    )
+    assert isinstance(opts, SfmOptions)
+    out = reconstruct(
+        Path(args.images), Path(args.out), opts, seed=args.seed, progress=not args.quiet
+    )
+    s = out.summary
+    t = s["timings_s"]
+    _out(
+        f"registered {s['images_registered']} of {s['images_given']} images; {s['points']:,} "
+        f"points, mean reprojection error {s['mean_reprojection_error_px']:.3f} px, mean track "
+        f"length {s['mean_track_length']:.2f}"
+    )
+    _out("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in t.items()))
+    for path in (out.model_dir, out.photo_cloud, out.cameras, out.summary_path):
+        _out(f"  {path}")
+    return 0
+
+
+def _cmd_metrics(args: argparse.Namespace) -> int:
+    from fusion.atomic import write_json_atomic
+    from fusion.metrics.evaluate import MetricsOptions, evaluate
+
+    options = MetricsOptions(k=args.k, max_points=args.max_points, tau_m=args.tau)
+    result = evaluate(
+        Path(args.cloud),
+        options,
+        reference=Path(args.reference) if args.reference else None,
+        truth=Path(args.truth) if args.truth else None,
+    )
+    knn = result["knn"]
+    _out(f"{args.cloud}: {result['points']:,} points ({result['evaluated_points']:,} evaluated)")
+    _out(
+        f"  kNN (k={knn['k']}) mean distance {knn['mean']:.5g} ± {knn['std']:.5g}, "
+        f"nearest neighbour {knn['nn_mean']:.5g}"
+    )
+    if "c2c" in result:
+        c = result["c2c"]
+        _out(
+            f"  vs {args.reference}: chamfer {c['chamfer']:.5g}, hausdorff {c['hausdorff']:.5g}, "
+            f"precision {c['precision']:.3f} / recall {c['recall']:.3f} / F {c['fscore']:.3f} "
+            f"at tau {c['tau']:.4g}"
+        )
+    for obj in result.get("objects", []):
+        dims = ", ".join(
+            f"{r['measured']:.3f} m vs {r['true']:.3f} m ({r['pct_diff']:+.2f} %)"
+            for r in obj["sizes"]
+        )
+        _out(f"  {obj['name']}: {dims}")
+    if args.out:
+        _out(f"wrote {write_json_atomic(Path(args.out), result)}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from fusion.metrics.sample import read_subsample
+    from fusion.report import collect, write_report
+
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "manifest.json").is_file():
+        raise ConfigError(f"{run_dir} is not a run directory (no manifest.json)")
+    cloud, total = (None, None)
+    if args.cloud:
+        cloud, total = read_subsample(Path(args.cloud), args.view_points)
+    rep = collect(run_dir, cloud, Path(args.cloud).name if args.cloud else "", total)
+    html_path, md_path = write_report(rep, Path(args.out) if args.out else run_dir / "report")
+    _out(f"wrote {html_path} (open it in a browser) and {md_path}")
+    return 0
+
+
+def _cmd_register(args: argparse.Namespace) -> int:
+    import numpy as np
+    from pydantic import ValidationError
+
+    from fusion.config import load_yaml, validation_to_config_error
+    from fusion.registration.config import RegistrationConfig
+    from fusion.registration.outputs import write_outputs
+    from fusion.registration.reading import read_points
+    from fusion.registration.run import register_clouds
+
+    data: dict[str, Any] = load_yaml(args.config) if args.config else {}
+    if args.coarse is not None:
+        data["coarse"] = None if args.coarse == "none" else {"type": args.coarse}
+    if args.fine is not None:
+        data["fine"] = [{"type": t} for t in args.fine.split(",") if t]
+    if args.init is not None:
+        matrix = np.loadtxt(args.init).reshape(4, 4)
+        data.setdefault("hints", {})["initial_transform"] = matrix.tolist()
+    try:
+        cfg = RegistrationConfig.model_validate(data)
+    except ValidationError as exc:
+        raise validation_to_config_error(exc, RegistrationConfig, file=args.config) from None
+    limit = cfg.preprocess.max_read_points
+    source = read_points(args.source, max_points=limit, seed=args.seed)
+    target = read_points(args.target, max_points=limit, seed=args.seed)
+    outcome = register_clouds(
+        source.xyz,
+        target.xyz,
+        cfg,
+        seed=args.seed,
+        source_name=args.source,
+        target_name=args.target,
+    )
+    paths = write_outputs(outcome, source, Path(args.out), source=args.source, target=args.target)
+    res = outcome.result
+    T = res.T_target_source
+    _out(
+        f"T_target_source: scale {T.scale:.6g}, rotation {T.rotation_angle_deg():.3f}°, "
+        f"translation {np.round(T.t, 4).tolist()}"
+    )
+    _out(
+        f"fitness {res.fitness:.3f}, inlier RMSE {res.inlier_rmse:.4g} (target units), "
+        f"{res.runtime_s:.2f} s: "
+        + ", ".join(f"{s['step']} {s['time_s']:.2f} s" for s in outcome.steps)
+    )
+    for name, path in paths.items():
+        _out(f"  {name}: {path}")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -385,6 +564,125 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = add(
+        "frames",
+        _cmd_frames,
+        "Pick sharp, well-spaced frames of a video for SfM: the sharpest frame (variance of "
+        "the Laplacian) of each window, near-duplicates dropped, count capped; JPEGs with EXIF "
+        "and frames.json. `--set KEY=VALUE` sets any option of `fusion stages frames`.",
+    )
+    p.add_argument("video", help="the video file (anything OpenCV decodes)")
+    p.add_argument("--out", required=True, help="output folder of frames (replaced when done)")
+    p.add_argument(
+        "--spacing",
+        default=argparse.SUPPRESS,
+        type=int,
+        help="window length in frames (option default 10)",
+    )
+    p.add_argument(
+        "--max-frames",
+        default=argparse.SUPPRESS,
+        type=int,
+        help="most frames written (option default 300)",
+    )
+    p.add_argument(
+        "--focal-35mm",
+        default=argparse.SUPPRESS,
+        type=float,
+        help="35 mm-equivalent focal length for EXIF",
+    )
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", default=[], help="any frames option"
+    )
+
+    p = add(
+        "sfm",
+        _cmd_sfm,
+        "Structure-from-Motion (pycolmap, CPU): COLMAP model, photo_cloud.ply, cameras.json "
+        "and sfm_summary.json in OUT (written to a temporary folder, renamed when complete). "
+        "`--set KEY=VALUE` sets any option of `fusion stages sfm`.",
+    )
+    p.add_argument("images", help="folder of photos or video frames")
+    p.add_argument("--out", required=True, help="output folder (replaced when complete)")
+    p.add_argument(
+        "--downscale",
+        default=argparse.SUPPRESS,
+        type=float,
+        help="feature image reduction factor (option default 4)",
+    )
+    p.add_argument(
+        "--max-image-size",
+        default=argparse.SUPPRESS,
+        type=int,
+        help="cap on the longer side, pixels",
+    )
+    p.add_argument(
+        "--matching",
+        choices=["auto", "exhaustive", "sequential", "spatial"],
+        default=argparse.SUPPRESS,
+        help="pairing",
+    )
+    p.add_argument(
+        "--mapper",
+        default=argparse.SUPPRESS,
+        choices=["incremental", "global"],
+        help="mapping method",
+    )
+    p.add_argument("--threads", default=argparse.SUPPRESS, type=int, help="CPU threads (-1: all)")
+    p.add_argument(
+        "--camera-model",
+        choices=["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"],
+        default=argparse.SUPPRESS,
+        help="COLMAP camera model",
+    )
+    p.add_argument(
+        "--target-crs",
+        default=argparse.SUPPRESS,
+        help="CRS (EPSG:…, WKT or a LAS/LAZ file) for GPS alignment",
+    )
+    p.add_argument(
+        "--dense",
+        action="store_const",
+        const=True,
+        default=argparse.SUPPRESS,
+        help="dense stereo (needs CUDA; else sparse)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="mapper random seed")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", default=[], help="any sfm option")
+
+    p = add(
+        "metrics",
+        _cmd_metrics,
+        "Quality metrics of a cloud: kNN distances, eigenvalue "
+        "features; with --reference cloud-to-cloud distances and precision/recall/F; with "
+        "--truth (a synthetic scene's truth.json) object sizes against the true ones.",
+    )
+    p.add_argument("cloud", help="the cloud to evaluate (LAS/LAZ streamed)")
+    p.add_argument("--reference", help="reference cloud for cloud-to-cloud figures")
+    p.add_argument("--truth", help="truth.json of a synthetic scene (object sizes)")
+    p.add_argument("--k", type=int, default=50, help="neighbours of the kNN statistics")
+    p.add_argument(
+        "--tau",
+        type=float,
+        help="threshold of precision/recall/F (cloud units; "
+        "default 5 × the reference's median spacing)",
+    )
+    p.add_argument(
+        "--max-points",
+        type=int,
+        default=500_000,
+        help="evaluate a random subset of at most this many points (0 = all)",
+    )
+    p.add_argument("--out", help="write all figures to this JSON file")
+
+    p = add(
+        "report", _cmd_report, "Write the HTML accuracy report (and report.md) of a run directory."
+    )
+    p.add_argument("run_dir", help="a run directory (holding manifest.json)")
+    p.add_argument("--cloud", help="a cloud to show in the views and the 3D view")
+    p.add_argument("--view-points", type=int, default=40_000, help="points drawn in the views")
+    p.add_argument("--out", help="output folder (default: RUN_DIR/report)")
+
+    p = add(
         "info", _cmd_info, "Describe a point-cloud file (LAS headers are read without the points)."
     )
     p.add_argument("file", help="LAS/LAZ/PLY/PCD/E57 file or COLMAP model folder")
@@ -397,6 +695,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--chunk-points", type=int, default=2_000_000, help="points per chunk for LAS/LAZ streaming"
     )
+    p = add(
+        "register",
+        _cmd_register,
+        "Register a photogrammetry cloud (SOURCE, any scale) onto a LiDAR cloud (TARGET): "
+        "scale search, FPFH + RANSAC, fine chain, quality checks (exit code 4 when refused). "
+        "Writes registration.json, registered.ply and residuals.png into --out.",
+    )
+    p.add_argument("source", help="photogrammetry cloud (PLY/PCD/E57/LAS/LAZ)")
+    p.add_argument("target", help="LiDAR cloud; LAS/LAZ streamed and subsampled as needed")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--config",
+        help="YAML with the registration options (preprocess, hints, coarse, fine, checks; "
+        "see `fusion stages register`)",
+    )
+    p.add_argument("--coarse", help="coarse registrator type (ransac_fpfh, fgr_fpfh) or 'none'")
+    p.add_argument("--fine", help="comma-separated fine chain, e.g. icp_point_to_point,gicp")
+    p.add_argument("--init", help="text file with a 4x4 initial T_target_source")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random sampling")
     return parser
 
 

@@ -28,7 +28,7 @@ class SynthStage(Stage):
     type_name = "synth"
     Config = SynthConfig
     inputs: ClassVar[dict[str, bool]] = {}
-    outputs = ("lidar", "photos", "photo_cloud", "truth", "mesh", "target_mesh")
+    outputs = ("lidar", "photos", "video", "photo_cloud", "truth", "mesh", "target_mesh")
     summary = "generate a synthetic scene with known truth (LiDAR, photos, photo cloud)"
 
     def run(self, ctx: StageContext) -> StageResult:
@@ -44,6 +44,7 @@ class SynthStage(Stage):
             artefacts={
                 "lidar": out.lidar,
                 "photos": out.photos_dir,
+                "video": out.video,
                 "photo_cloud": out.photo_cloud,
                 "truth": out.truth_path,
                 "mesh": out.mesh,

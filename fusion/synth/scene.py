@@ -26,7 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import open3d as o3d
+from PIL import Image
 from tqdm.auto import tqdm
 
 from fusion.atomic import atomic_path, write_json_atomic
@@ -56,6 +58,7 @@ class SceneOutputs:
         out_dir: the scene folder.
         lidar: the LAS/LAZ scan.
         photos_dir: folder of the JPEG photos.
+        video: the photos as a video with blurred in-between frames (``photos.avi``).
         photo_cloud: the photogrammetry-style PLY.
         mesh: all scene meshes as one PLY (lidar_local frame).
         target_mesh: the target object's meshes as PLY (lidar_local frame).
@@ -68,6 +71,7 @@ class SceneOutputs:
     out_dir: Path
     lidar: Path
     photos_dir: Path
+    video: Path
     photo_cloud: Path
     mesh: Path
     target_mesh: Path
@@ -119,6 +123,30 @@ def _render_photos(
     return images, sampler, cameras
 
 
+def write_video(images: list[Path], path: Path, frames_per_photo: int) -> Path:
+    """An MJPG video of the photos (10 fps): each photo sharp once, then increasingly blurred.
+
+    Written to a temporary name and renamed when complete.
+    """
+    import cv2
+
+    frames = [np.asarray(Image.open(p).convert("RGB"))[:, :, ::-1] for p in images]
+    h, w = frames[0].shape[:2]
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fourcc = cv2.VideoWriter.fourcc(*"MJPG")
+    writer = cv2.VideoWriter(str(tmp), fourcc, 10.0, (w, h))
+    try:
+        for frame in frames:
+            bgr = np.ascontiguousarray(frame)
+            writer.write(bgr)
+            for j in range(1, frames_per_photo):
+                writer.write(cv2.GaussianBlur(bgr, (0, 0), 1.5 * j))
+    finally:
+        writer.release()
+    tmp.replace(path)
+    return path
+
+
 def generate_scene(spec: SceneSpec, out_dir: str | Path, *, progress: bool = True) -> SceneOutputs:
     """Build the scene of ``spec`` and write its LiDAR scan, photos, photo cloud and truth.
 
@@ -149,6 +177,7 @@ def generate_scene(spec: SceneSpec, out_dir: str | Path, *, progress: bool = Tru
 
     t0 = time.perf_counter()
     images, sampler, cameras = _render_photos(world, out, progress)
+    video_path = write_video(images, out / "photos.avi", spec.photos.video_frames_per_photo)
     timings["photos"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -163,6 +192,7 @@ def generate_scene(spec: SceneSpec, out_dir: str | Path, *, progress: bool = Tru
     files: dict[str, Any] = {
         "lidar": lidar_path.name,
         "photos_dir": "photos",
+        "video": video_path.name,
         "images": [f"photos/{c.name}" for c in cameras],
         "photo_cloud": photo_cloud_path.name,
         "mesh": mesh_path.name,
@@ -184,6 +214,7 @@ def generate_scene(spec: SceneSpec, out_dir: str | Path, *, progress: bool = Tru
         out_dir=out,
         lidar=lidar_path,
         photos_dir=out / "photos",
+        video=video_path,
         photo_cloud=photo_cloud_path,
         mesh=mesh_path,
         target_mesh=target_mesh_path,

@@ -249,6 +249,10 @@ class PhotoSpec(_Spec):
     """Also write depth maps (`depth/IMG_xxxx.png`, 16-bit, millimetres, 0 = no hit)."""
     object_masks: bool = False
     """Also write object-id masks (`masks/IMG_xxxx.png`, 16-bit, 65535 = sky)."""
+    video_frames_per_photo: int = Field(default=3, ge=1, le=30)
+    """`photos.avi` (MJPG, 10 fps) shows the photos in camera order, each as this many frames:
+    the first sharp, the others blurred more and more (a handheld video's motion blur), so
+    that a frame picker must find the sharp ones."""
 
 
 class PhotoCloudSpec(_Spec):

@@ -5,32 +5,11 @@ from pathlib import Path
 
 import pytest
 import yaml
+from tiny_scene import tiny_scene
 
 from fusion.pipeline import execute, load_plan
 
-SCENE = {
-    "seed": 3,
-    "building": {
-        "length": 6.0,
-        "width": 5.0,
-        "height": 2.6,
-        "yaw_deg": 12.0,
-        "ground_margin": 1.0,
-        "openings": [],
-    },
-    "objects": [
-        {"name": "bench", "type": "bench", "size": [1.6, 0.4, 0.45], "position": [-1.2, 1.4]},
-        {"name": "statue", "type": "statue", "size": [0.6, 0.5, 1.4], "position": [0.8, -0.6]},
-    ],
-    "target_object": "statue",
-    "lidar": {
-        "format": "las",
-        "angular_resolution_deg": 0.4,
-        "stations": [{"position": [-2.0, -1.5, 1.4]}, {"position": [1.8, 1.2, 1.5]}],
-    },
-    "photos": {"count": 2, "width": 64, "height": 48, "ring_heights": [1.0], "distance": 1.9},
-    "photo_cloud": {"points": 2000},
-}
+SCENE = tiny_scene()
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +47,36 @@ def test_metrics_stage_writes_every_figure(run: Path) -> None:
     assert abs(bench[0]["pct_diff"]) < 2.0  # length 1.6 m measured from the LiDAR
     manifest = json.loads((run / "manifest.json").read_text())
     assert "fscore" in manifest["metrics"]["metrics"]
+
+
+def test_metrics_and_report_commands(run: Path, tmp_path: Path, capsys) -> None:
+    from fusion.cli import main
+
+    out = tmp_path / "m.json"
+    lidar = run / "scene" / "lidar.las"
+    assert (
+        main(
+            [
+                "-q",
+                "metrics",
+                str(lidar),
+                "--reference",
+                str(lidar),
+                "--truth",
+                str(run / "scene" / "truth.json"),
+                "--k",
+                "8",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "bench:" in text and "precision" in text
+    assert json.loads(out.read_text())["knn"]["k"] == 8
+    assert (
+        main(["-q", "report", str(run), "--cloud", str(lidar), "--out", str(tmp_path / "rep")]) == 0
+    )
+    assert (tmp_path / "rep" / "report.html").stat().st_size > 100_000
+    assert main(["-q", "report", str(tmp_path)]) == 2

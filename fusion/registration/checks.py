@@ -1,0 +1,56 @@
+"""Failure detection: refuse a registration whose quality figures fail the configured checks."""
+
+from __future__ import annotations
+
+import math
+
+from fusion.errors import RegistrationFailed
+from fusion.registration.config import ChecksConfig
+from fusion.types import RegistrationResult
+
+
+def check_result(
+    result: RegistrationResult,
+    checks: ChecksConfig,
+    *,
+    resolution: float,
+    coarse: RegistrationResult | None,
+) -> None:
+    """Raise :class:`RegistrationFailed` (with the diagnostics) when any check fails.
+
+    Checks: fitness ≥ ``min_fitness``; inlier RMSE ≤ ``max_rmse`` × ``resolution`` (target
+    units); scale inside ``scale_range``; no rival coarse hypothesis nearly as good (ambiguity);
+    the fine chain did not change the coarse scale by more than ``max_fine_scale_change``.
+    """
+    T = result.T_target_source
+    max_rmse = checks.max_rmse * resolution
+    problems = []
+    if result.fitness < checks.min_fitness:
+        problems.append(f"fitness {result.fitness:.3f} below {checks.min_fitness:.3f}")
+    if not result.inlier_rmse <= max_rmse:
+        problems.append(f"inlier RMSE {result.inlier_rmse:.4g} above {max_rmse:.4g}")
+    lo, hi = checks.scale_range
+    if not lo <= T.scale <= hi:
+        problems.append(f"scale {T.scale:.4g} outside [{lo:g}, {hi:g}]")
+    if coarse is not None:
+        if not coarse.converged:
+            problems.append("coarse registration found no consistent hypothesis")
+        restart = result.diagnostics.get("restart")
+        if restart and result.fitness > 0:
+            share = float(restart["share"])
+            disagree = restart["rotation_deg"] > 2.0 or abs(math.log(restart["scale_ratio"])) > 0.02
+            if disagree and share >= checks.max_rival_fitness:
+                problems.append(
+                    f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
+                    f"{restart['scale_ratio']:.3f} away reaches {share:.0%} of the best fitness"
+                )
+        coarse_scale = result.diagnostics.get("coarse_scale", T.scale)
+        change = math.exp(abs(math.log(T.scale / coarse_scale)))
+        if change > checks.max_fine_scale_change:
+            problems.append(f"fine steps changed the scale by ×{change:.3f}")
+    if problems:
+        raise RegistrationFailed(
+            f"registration refused: {'; '.join(problems)} (fitness {result.fitness:.3f}, "
+            f"inlier RMSE {result.inlier_rmse:.4g}, scale {T.scale:.4g})",
+            diagnostics={**result.to_dict(), "problems": problems},
+        )

@@ -1,0 +1,188 @@
+"""Config models of a registration: preprocessing, hints, the coarse and fine chain, checks.
+
+Registrator sections are validated by their own models (selected by ``type``), and their errors
+keep their key path (``fine[0].max_iterations``); an unknown ``type`` lists the known ones.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import Field, SerializeAsAny, field_validator, model_validator
+
+from fusion.config import StrictModel
+from fusion.registration.base import RegistratorConfig, validate_sections
+
+Point3 = tuple[float, float, float]
+
+
+class PreprocessConfig(StrictModel):
+    """Per-cloud preprocessing (sizes relative to each cloud's own median point spacing)."""
+
+    voxel_factor: float = Field(default=2.0, gt=0)
+    """Fine voxel edge in median point spacings (each cloud measured in its own units)."""
+    max_source_points: int = Field(default=8_000, gt=10)
+    """At most this many source points after voxelisation (random subset beyond)."""
+    max_target_points: int = Field(default=40_000, gt=10)
+    """At most this many target points after voxelisation (random subset beyond)."""
+    outlier_neighbours: int = Field(default=16, gt=0)
+    """Neighbours of the statistical outlier removal."""
+    outlier_std_ratio: float = Field(default=3.0, ge=0)
+    """Statistical outlier removal threshold in standard deviations (0: off)."""
+    max_read_points: int = Field(default=2_000_000, gt=0)
+    """Large files (LAS/LAZ streamed in chunks) are subsampled evenly to about this many points
+    while reading."""
+
+
+class RoiConfig(StrictModel):
+    """A target region of interest: a box, or a centre and radius (target coordinates)."""
+
+    min: Point3 | None = None
+    """Box lower corner."""
+    max: Point3 | None = None
+    """Box upper corner."""
+    centre: Point3 | None = None
+    """Sphere centre."""
+    radius: float | None = Field(default=None, gt=0)
+    """Sphere radius."""
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> RoiConfig:
+        box = self.min is not None or self.max is not None
+        ball = self.centre is not None or self.radius is not None
+        if box == ball:
+            raise ValueError("give either min and max (a box) or centre and radius (a sphere)")
+        if box and (self.min is None or self.max is None):
+            raise ValueError("a box needs both min and max")
+        if ball and (self.centre is None or self.radius is None):
+            raise ValueError("a sphere needs both centre and radius")
+        return self
+
+
+class KnownDistanceConfig(StrictModel):
+    """Two source points whose true distance is known (fixes the scale)."""
+
+    source_a: Point3
+    """First point, source coordinates."""
+    source_b: Point3
+    """Second point, source coordinates."""
+    distance: float = Field(gt=0)
+    """Their distance in target units (m)."""
+
+
+class HintsConfig(StrictModel):
+    """Optional prior knowledge; each one narrows the search."""
+
+    initial_transform: list[list[float]] | None = None
+    """4×4 similarity T_target_source (e.g. from GPS-aligned SfM, or by hand)."""
+    roi: RoiConfig | None = None
+    """Crop the target to this region first."""
+    source_points: list[Point3] | None = None
+    """Picked source points (≥ 3), paired with `target_points`: gives the initial transform."""
+    target_points: list[Point3] | None = None
+    """The matching target points."""
+    known_distance: KnownDistanceConfig | None = None
+    """A known distance between two source points: gives the initial scale."""
+
+    @field_validator("initial_transform")
+    @classmethod
+    def _four_by_four(cls, v: list[list[float]] | None) -> list[list[float]] | None:
+        if v is not None and (len(v) != 4 or any(len(r) != 4 for r in v)):
+            raise ValueError("initial_transform must be a 4×4 matrix")
+        return v
+
+    @model_validator(mode="after")
+    def _pairs(self) -> HintsConfig:
+        if (self.source_points is None) != (self.target_points is None):
+            raise ValueError("source_points and target_points go together")
+        pairs = (self.source_points, self.target_points)
+        if (
+            pairs[0] is not None
+            and pairs[1] is not None
+            and (len(pairs[0]) != len(pairs[1]) or len(pairs[0]) < 3)
+        ):
+            raise ValueError("need at least 3 point pairs, as many source as target points")
+        return self
+
+
+class ChecksConfig(StrictModel):
+    """When a result is refused (RegistrationFailed)."""
+
+    min_fitness: float = Field(default=0.5, ge=0, le=1)
+    """Least share of source points with a target point within `inlier_distance`."""
+    inlier_distance: float = Field(default=2.0, gt=0)
+    """Inlier distance of the final fitness / RMSE, in fine resolutions."""
+    max_rmse: float = Field(default=1.0, gt=0)
+    """Largest inlier RMSE, in fine resolutions."""
+    scale_range: tuple[float, float] = (1e-3, 1e3)
+    """Plausible range of the scale (target units per source unit)."""
+    restarts: int = Field(default=2, ge=0)
+    """The first fine step is restarted from this many distinct coarse runner-ups (> 10° or
+    > 10 % in scale from the winner); the best fitness wins and finishes the chain."""
+    restart_points: int = Field(default=2000, gt=10)
+    """Source points the restarts use (a random subset)."""
+    restart_iterations: int = Field(default=15, gt=0)
+    """Iterations of the first fine step in a restart."""
+    flip_restarts: bool = True
+    """Also restart from half turns of the winner about the source's principal axes (the
+    alignments near-symmetric objects confuse)."""
+    max_rival_fitness: float = Field(default=0.97, gt=0)
+    """Refuse when a restart that ends elsewhere (> 2° or > 2 % in scale) reaches this share of
+    the winner's fitness within `rival_distance` (ambiguous alignment)."""
+    rival_distance: float = Field(default=0.5, gt=0)
+    """Inlier distance of the winner-versus-rival comparison, in fine resolutions."""
+    max_fine_scale_change: float = Field(default=1.25, gt=1)
+    """Refuse when the fine chain changes the coarse scale by more than this factor."""
+
+
+def _coarse_validator(value: Any, handler: Any) -> Any:
+    return validate_sections(value, handler, many=False)
+
+
+def _fine_validator(value: Any, handler: Any) -> Any:
+    return validate_sections(value, handler, many=True)
+
+
+def _default_coarse() -> RegistratorConfig:
+    from fusion.registration.base import validate_registrator_config
+
+    return validate_registrator_config({"type": "ransac_fpfh"})
+
+
+def _default_fine() -> list[RegistratorConfig]:
+    from fusion.registration.base import validate_registrator_config
+
+    return [
+        validate_registrator_config(
+            {"type": "icp_point_to_point", "with_scale": True, "max_iterations": 30}
+        ),
+        validate_registrator_config({"type": "icp_point_to_plane", "with_scale": True}),
+    ]
+
+
+class RegistrationConfig(StrictModel):
+    """A whole registration: preprocessing, hints, coarse, fine chain, checks."""
+
+    preprocess: PreprocessConfig = Field(default_factory=PreprocessConfig)
+    """Preprocessing of both clouds."""
+    hints: HintsConfig = Field(default_factory=HintsConfig)
+    """Optional initial transform, target region, point pairs, known distance."""
+    coarse: SerializeAsAny[RegistratorConfig] | None = Field(default_factory=_default_coarse)
+    """Coarse global registrator (`{type: ransac_fpfh}`, `{type: fgr_fpfh}`), or null to start
+    from the hints alone."""
+    fine: list[SerializeAsAny[RegistratorConfig]] = Field(default_factory=_default_fine)
+    """Fine registrators run in order, e.g. `[{type: icp_point_to_point, with_scale: true},
+    {type: gicp}]`; types: icp_point_to_point, icp_point_to_plane, gicp, small_gicp, cpd,
+    cpd_probreg."""
+    checks: ChecksConfig = Field(default_factory=ChecksConfig)
+    """Failure detection."""
+
+    _v_coarse = field_validator("coarse", mode="wrap")(
+        classmethod(lambda cls, v, h: _coarse_validator(v, h))
+    )
+    _v_fine = field_validator("fine", mode="wrap")(
+        classmethod(lambda cls, v, h: _fine_validator(v, h))
+    )
+
+
+RegistrationSection = Annotated[RegistrationConfig, Field()]

@@ -1,0 +1,157 @@
+"""Preprocessing that adapts to each cloud's own scale: validation, spacing, voxels, outliers,
+normals and FPFH features.
+
+Every size is relative to the cloud itself (its median point spacing or its robust radius),
+so the same settings work for a metric LiDAR scan and a photogrammetry cloud in arbitrary units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from fusion.errors import InputError
+from fusion.types import F64
+
+if TYPE_CHECKING:
+    import open3d as o3d
+
+
+def check_points(xyz: Any, name: str, *, min_points: int = 10) -> F64:
+    """(N, 3) float64 points, or an :class:`InputError` naming ``name``.
+
+    Raises:
+        InputError: not (N, 3), fewer than ``min_points`` points, or non-finite coordinates.
+    """
+    p = np.asarray(xyz, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(name, f"points must be (N, 3), got shape {p.shape}", field="xyz")
+    if len(p) < min_points:
+        raise InputError(
+            name, f"{len(p)} points", field="xyz", expected=f"at least {min_points} points"
+        )
+    bad = ~np.isfinite(p).all(axis=1)
+    if bad.any():
+        raise InputError(
+            name,
+            f"{int(bad.sum())} of {len(p)} points have NaN or infinite coordinates",
+            field="xyz",
+            expected="finite coordinates",
+        )
+    return p
+
+
+def median_spacing(xyz: F64, *, sample: int = 4000, seed: int = 0) -> float:
+    """Median nearest-neighbour distance of (N, 3) points, in their units (sampled)."""
+    rng = np.random.default_rng(seed)
+    pick = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
+    tree = cKDTree(xyz)
+    d, _ = tree.query(pick, k=2)
+    spacing = float(np.median(d[:, 1]))
+    if spacing <= 0:  # many duplicate points
+        positive = d[:, 1][d[:, 1] > 0]
+        spacing = float(np.median(positive)) if len(positive) else 1.0
+    return spacing
+
+
+def robust_radius(xyz: F64, centre: F64) -> float:
+    """RMS distance of (N, 3) points from ``centre`` (3,), with the farthest 5 % left out."""
+    r = np.linalg.norm(xyz - centre, axis=1)
+    keep = r <= np.quantile(r, 0.95)
+    return float(np.sqrt(np.mean(r[keep] ** 2))) or 1.0
+
+
+def voxel_downsample(xyz: F64, voxel: float) -> F64:
+    """One point per occupied voxel of edge ``voxel`` (the centroid of its points), (K, 3)."""
+    if voxel <= 0 or len(xyz) == 0:
+        return xyz
+    cells = np.floor((xyz - xyz.min(axis=0)) / voxel).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    out = np.empty((len(counts), 3))
+    for j in range(3):
+        out[:, j] = np.bincount(inverse, weights=xyz[:, j], minlength=len(counts))
+    return out / counts[:, None]
+
+
+def subsample(xyz: F64, max_points: int, seed: int = 0) -> F64:
+    """At most ``max_points`` of the (N, 3) points, drawn without replacement (fixed seed)."""
+    if len(xyz) <= max_points:
+        return xyz
+    rng = np.random.default_rng(seed)
+    return xyz[np.sort(rng.choice(len(xyz), max_points, replace=False))]
+
+
+def remove_outliers(xyz: F64, *, neighbours: int = 16, std_ratio: float = 3.0) -> F64:
+    """Statistical outlier removal: drop points whose mean distance to their ``neighbours``
+    nearest neighbours exceeds the cloud's mean by more than ``std_ratio`` standard deviations.
+    """
+    if len(xyz) <= neighbours + 1 or std_ratio <= 0:
+        return xyz
+    d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1)
+    mean_d = d[:, 1:].mean(axis=1)
+    keep = mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+    return xyz[keep]
+
+
+@dataclass(frozen=True)
+class Features:
+    """An Open3D cloud with normals and its FPFH features (for RANSAC / FGR)."""
+
+    pcd: o3d.geometry.PointCloud
+    fpfh: o3d.pipelines.registration.Feature
+    voxel: float
+
+
+def fpfh_features(
+    xyz: F64, voxel: float, *, normal_factor: float, feature_factor: float, max_nn: int = 100
+) -> Features:
+    """Normals (radius ``normal_factor × voxel``) and FPFH (radius ``feature_factor × voxel``)
+    of (N, 3) points already downsampled at ``voxel`` (their units)."""
+    import open3d as o3d
+
+    from fusion.o3d import to_open3d
+    from fusion.types import Cloud
+
+    pcd = to_open3d(Cloud(xyz=xyz))
+    pcd.estimate_normals(
+        o3d.geometry.KDTreeSearchParamHybrid(radius=normal_factor * voxel, max_nn=30)
+    )
+    fpfh = o3d.pipelines.registration.compute_fpfh_feature(  # type: ignore[call-arg]
+        pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=feature_factor * voxel, max_nn=max_nn)
+    )
+    return Features(pcd=pcd, fpfh=fpfh, voxel=voxel)
+
+
+def estimate_normals(xyz: F64, radius: float, max_nn: int = 30) -> np.ndarray:
+    """(N, 3) unit normals of (N, 3) points from PCA of neighbours within ``radius`` (Open3D)."""
+    import open3d as o3d
+
+    from fusion.o3d import to_open3d
+    from fusion.types import Cloud
+
+    pcd = to_open3d(Cloud(xyz=xyz))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=max_nn))
+    return np.asarray(pcd.normals)
+
+
+def nn_distances(source_in_target: F64, target_tree: cKDTree, max_distance: float) -> F64:
+    """(N,) distance of each point to its nearest target point (inf beyond ``max_distance``)."""
+    d, _ = target_tree.query(source_in_target, k=1, distance_upper_bound=max_distance)
+    return np.asarray(d, dtype=np.float64)
+
+
+def fitness_rmse(
+    source_in_target: F64, target_tree: cKDTree, inlier_distance: float
+) -> tuple[float, float]:
+    """Share of source points (already in the target frame) with a target point within
+    ``inlier_distance``, and the RMS distance of those inliers (target units)."""
+    d = nn_distances(source_in_target, target_tree, inlier_distance)
+    inl = np.isfinite(d)
+    fitness = float(inl.mean()) if len(d) else 0.0
+    rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
+    return fitness, rmse

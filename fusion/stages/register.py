@@ -1,0 +1,69 @@
+"""The ``register`` stage: find T_lidar_photo (a similarity) mapping the photo cloud onto the
+LiDAR, write registration.json, the registered cloud and a residual histogram."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from pydantic import Field
+
+from fusion.config import StageConfig
+from fusion.pipeline import Stage, StageContext, StageResult, register_stage
+from fusion.registration.config import RegistrationConfig
+
+
+class RegisterConfig(StageConfig, RegistrationConfig):
+    """Options of the registration (preprocess, hints, coarse, fine chain, checks)."""
+
+    type: str = "register"
+    """The stage type: `register`."""
+    seed: int | None = Field(default=None, ge=0)
+    """Seed of the random sampling (RANSAC, subsets); unset: the run's seed."""
+
+
+@register_stage
+class RegisterStage(Stage):
+    """Registers the photogrammetry cloud (source) onto the LiDAR (target), scale included."""
+
+    type_name = "register"
+    Config = RegisterConfig
+    inputs: ClassVar[dict[str, bool]] = {"photo_cloud": True, "lidar": True}
+    outputs = ("registration", "registered", "residuals")
+    summary = "register the photo cloud onto the LiDAR: scale search, coarse, fine, checks"
+
+    def run(self, ctx: StageContext) -> StageResult:
+        """Read both clouds (LAS streamed and subsampled), register, check, write outputs."""
+        from fusion.registration.outputs import write_outputs
+        from fusion.registration.reading import read_points
+        from fusion.registration.run import register_clouds
+
+        cfg = ctx.config
+        assert isinstance(cfg, RegisterConfig)
+        seed = ctx.seed if cfg.seed is None else cfg.seed
+        src_path, tgt_path = ctx.inputs["photo_cloud"], ctx.inputs["lidar"]
+        limit = cfg.preprocess.max_read_points
+        source = read_points(src_path, max_points=limit, seed=seed)
+        target = read_points(tgt_path, max_points=limit, seed=seed)
+        outcome = register_clouds(
+            source.xyz,
+            target.xyz,
+            cfg,
+            seed=seed,
+            source_name=str(src_path),
+            target_name=str(tgt_path),
+        )
+        paths = write_outputs(
+            outcome, source, ctx.out_dir, source=str(src_path), target=str(tgt_path)
+        )
+        res = outcome.result
+        return StageResult(
+            artefacts=paths,
+            transforms={"T_lidar_photo": res.T_target_source},
+            metrics={
+                "fitness": res.fitness,
+                "inlier_rmse": res.inlier_rmse,
+                "scale": res.T_target_source.scale,
+                "runtime_s": res.runtime_s,
+                "steps": {s["step"]: s["time_s"] for s in outcome.steps},
+            },
+        )

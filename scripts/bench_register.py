@@ -1,0 +1,338 @@
+"""Benchmark of registration with scale: fusion's chains vs an Open3D baseline vs probreg CPD.
+
+Pairs come from one synthetic scene (``_register_pairs``): random scale (log-uniform
+0.05–20), any rotation, translation ±100, 2 mm noise, overlap 30–100 % (the source covers the
+object, the target the object and its surroundings), 100k-point sources and 500k-point targets,
+plus a density sweep (source/target density ratio 0.1–10). Each pair runs in a fresh process
+(every method on it, timed inside); the CPD scaling test (fast CPD vs probreg at 5k points,
+fast CPD at 50k) runs each measurement in its own process with its peak memory.
+
+    .venv/bin/python scripts/bench_register.py --pairs 50 --out bench_out
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench_common import REPO, print_table, run_measured, write_json
+from _register_pairs import errors, load_scene, make_pair
+
+METHODS_ALL = ["fusion_default", "open3d_baseline"]
+METHODS_SUBSET = ["fusion_p2p_gicp", "fusion_fgr", "fusion_p2p_cpd", "fusion_small_gicp"]
+CHAINS: dict[str, dict[str, Any]] = {
+    "fusion_default": {},
+    "fusion_p2p_gicp": {"fine": [{"type": "icp_point_to_point"}, {"type": "gicp"}]},
+    "fusion_fgr": {"coarse": {"type": "fgr_fpfh"}},
+    "fusion_p2p_cpd": {"fine": [{"type": "icp_point_to_point"}, {"type": "cpd"}]},
+    "fusion_small_gicp": {"fine": [{"type": "icp_point_to_point"}, {"type": "small_gicp"}]},
+}
+
+
+def open3d_baseline(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Scale normalised by RMS radius → FPFH + RANSAC → ICP with scaling (Open3D). 4×4."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+
+    def norm(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        c = x.mean(axis=0)
+        r = float(np.sqrt(np.mean(np.sum((x - c) ** 2, axis=1))))
+        return (x - c) / r, c, r
+
+    xs, cs, rs = norm(source)
+    xt, ct, rt = norm(target)
+    voxel = 0.05
+    pcs = []
+    for x in (xs, xt):
+        p = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(voxel)
+        p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
+        f = reg.compute_fpfh_feature(
+            p, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
+        )
+        pcs.append((p, f))
+    (ps, fs), (pt, ft) = pcs
+    dist = 1.5 * voxel
+    ransac = reg.registration_ransac_based_on_feature_matching(
+        ps,
+        pt,
+        fs,
+        ft,
+        True,
+        dist,
+        reg.TransformationEstimationPointToPoint(False),
+        3,
+        [
+            reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+            reg.CorrespondenceCheckerBasedOnDistance(dist),
+        ],
+        reg.RANSACConvergenceCriteria(100000, 0.999),
+    )
+    icp = reg.registration_icp(
+        ps,
+        pt,
+        2 * voxel,
+        ransac.transformation,
+        reg.TransformationEstimationPointToPoint(True),
+        reg.ICPConvergenceCriteria(max_iteration=50),
+    )
+    M = np.asarray(icp.transformation)
+    N_s = np.eye(4)
+    N_s[:3, :3] /= rs
+    N_s[:3, 3] = -cs / rs
+    D_t = np.eye(4)
+    D_t[:3, :3] *= rt
+    D_t[:3, 3] = ct
+    return D_t @ M @ N_s
+
+
+def probreg_global(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """probreg rigid CPD with scale from the RMS-normalised clouds (≤ 2k points each). 4×4."""
+    from probreg import cpd
+
+    rng = np.random.default_rng(0)
+    s = source[rng.choice(len(source), min(2000, len(source)), replace=False)]
+    t = target[rng.choice(len(target), min(2000, len(target)), replace=False)]
+    cs, ct = s.mean(0), t.mean(0)
+    rs = float(np.sqrt(np.mean(np.sum((s - cs) ** 2, 1))))
+    rt = float(np.sqrt(np.mean(np.sum((t - ct) ** 2, 1))))
+    res = cpd.registration_cpd(
+        (s - cs) / rs, (t - ct) / rt, "rigid", w=0.1, maxiter=60, update_scale=True
+    )
+    tf = res.transformation
+    from fusion.types import Sim3
+
+    T = (
+        Sim3(1.0, np.eye(3), ct)
+        @ Sim3(rt, np.eye(3), np.zeros(3))
+        @ Sim3(float(tf.scale), np.asarray(tf.rot), np.asarray(tf.t))
+        @ Sim3(1.0 / rs, np.eye(3), np.zeros(3))
+        @ Sim3(1.0, np.eye(3), -cs)
+    )
+    return T.matrix
+
+
+def run_pair(pair_file: str, methods: list[str]) -> dict[str, Any]:
+    """Worker: every method on one pair (fresh process); returns per-method records."""
+    import logging
+
+    from fusion.errors import RegistrationFailed
+    from fusion.registration import RegistrationConfig, register_clouds
+    from fusion.types import Sim3
+
+    logging.disable(logging.WARNING)
+    z = np.load(pair_file)
+    source, target = z["source"], z["target"]
+    T_true = Sim3.from_matrix(z["T"])
+    size = float(z["size"])
+    out: dict[str, Any] = {}
+    try:  # warm-up (imports, caches), not timed
+        register_clouds(source[::20], target[::20])
+    except RegistrationFailed:
+        pass
+    for m in methods:
+        t0 = time.perf_counter()
+        refused = False
+        try:
+            if m in CHAINS:
+                T = register_clouds(
+                    source, target, RegistrationConfig.model_validate(CHAINS[m])
+                ).result.T_target_source
+            elif m == "open3d_baseline":
+                T = Sim3.from_matrix(open3d_baseline(source, target))
+            else:
+                T = Sim3.from_matrix(probreg_global(source, target))
+            e = errors(T, T_true, source, size)
+        except RegistrationFailed:
+            refused = True
+            e = {"rot_deg": math.inf, "trans_rel": math.inf, "scale_rel": math.inf}
+        except ValueError:  # a degenerate matrix from a baseline
+            e = {"rot_deg": math.inf, "trans_rel": math.inf, "scale_rel": math.inf}
+        dt = time.perf_counter() - t0
+        ok = e["rot_deg"] < 1.0 and e["trans_rel"] < 0.01 and e["scale_rel"] < 0.01
+        out[m] = {**e, "time_s": dt, "success": ok, "refused": refused}
+    return out
+
+
+def summarise(records: list[dict[str, Any]], method: str) -> dict[str, Any]:
+    rows = [r[method] for r in records if method in r]
+    ok = [r for r in rows if r["success"]]
+    med = lambda k: float(np.median([r[k] for r in ok])) if ok else math.nan  # noqa: E731
+    times = [r["time_s"] for r in rows]
+    return {
+        "method": method,
+        "pairs": len(rows),
+        "success_pct": 100.0 * len(ok) / max(1, len(rows)),
+        "refused_pct": 100.0 * sum(r["refused"] for r in rows) / max(1, len(rows)),
+        "rot_deg_med": med("rot_deg"),
+        "trans_pct_med": 100 * med("trans_rel"),
+        "scale_pct_med": 100 * med("scale_rel"),
+        "time_med_s": float(np.median(times)) if times else math.nan,
+        "time_p95_s": float(np.percentile(times, 95)) if times else math.nan,
+    }
+
+
+def cpd_scaling() -> list[dict[str, Any]]:
+    """Fast CPD vs probreg at 5k points; fast CPD at 50k (own process each, peak memory)."""
+    code = """
+import sys, time
+sys.path.insert(0, 'tests/registration')
+from golden import make_pair, T_TRUE, errors, perturbed
+from fusion.registration import build_registrator
+p = make_pair(0.003, seed=2, n_target={n}, n_source={n})
+init = perturbed(T_TRUE, deg=4.0, scale=1.03, shift=0.05)
+t = time.perf_counter()
+r = build_registrator({cfg}).register(p.source, p.target, init, resolution=0.03)
+result['time_s'] = time.perf_counter() - t
+result['rot_deg'], result['scale_rel'], result['trans_m'] = errors(r.T_target_source, T_TRUE)
+"""
+    rows = []
+    for name, n, cfg in (
+        ("cpd (fusion)", 5000, {"type": "cpd"}),
+        ("cpd_probreg", 5000, {"type": "cpd_probreg", "max_points": 5000}),
+        ("cpd (fusion)", 50000, {"type": "cpd"}),
+    ):
+        r = run_measured(code.format(n=n, cfg=repr(cfg)))
+        rows.append({"method": name, "points": n, **r})
+        print(f"  {name} at {n}: {r['time_s']:.2f} s, peak {r['peak_rss_mb']:.0f} MB", flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--pairs", type=int, default=50, help="100k/500k pairs (every method of METHODS_ALL)"
+    )
+    ap.add_argument("--subset", type=int, default=10, help="pairs that also run the other chains")
+    ap.add_argument("--probreg", type=int, default=6, help="pairs that also run probreg CPD (slow)")
+    ap.add_argument("--density", type=int, default=12, help="density-sweep pairs (0.1–10)")
+    ap.add_argument("--scene", type=Path, default=Path("bench_out/register_scene"))
+    ap.add_argument("--out", type=Path, default=Path("bench_out"))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-cpd", action="store_true", help="skip the CPD scaling test")
+    args = ap.parse_args()
+    if not (args.scene / "truth.json").exists():
+        from fusion.synth import SceneSpec, generate_scene
+
+        print("generating the scene ...", flush=True)
+        generate_scene(
+            SceneSpec.model_validate(
+                {"seed": args.seed, "photos": {"count": 8, "width": 320, "height": 240}}
+            ),
+            args.scene,
+            progress=False,
+        )
+    lidar, photo, centre, size = load_scene(args.scene)
+    rng = np.random.default_rng(args.seed)
+    pair_dir = args.out / "register_pairs"
+    pair_dir.mkdir(parents=True, exist_ok=True)
+    jobs = []
+    for i in range(args.pairs + args.density):
+        sweep = i >= args.pairs
+        p = make_pair(lidar, photo, centre, size, rng, source_points=None if sweep else 100_000)
+        f = pair_dir / f"pair_{i:03d}.npz"
+        np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=size)
+        methods = list(METHODS_ALL)
+        if not sweep and i < args.subset:
+            methods += METHODS_SUBSET
+        if not sweep and i < args.probreg:
+            methods.append("probreg_cpd")
+        meta = {
+            "pair": i,
+            "set": "density" if sweep else "main",
+            "scale": p.T_target_source.scale,
+            "overlap": p.overlap,
+            "density_ratio": p.density_ratio,
+            "source_points": len(p.source),
+            "target_points": len(p.target),
+        }
+        jobs.append((f, methods, meta))
+    records = []
+    for f, methods, meta in jobs:
+        proc = subprocess.run(
+            [sys.executable, __file__, "--worker", str(f), ",".join(methods)],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            check=False,
+        )
+        line = [x for x in proc.stdout.splitlines() if x.startswith("@@")]
+        if not line:
+            raise RuntimeError(proc.stderr[-3000:])
+        rec = {**meta, **json.loads(line[-1][2:])}
+        records.append(rec)
+        d, b = rec["fusion_default"], rec["open3d_baseline"]
+        print(
+            f"pair {meta['pair']:3d} {meta['set']:7s} s={meta['scale']:.3g} "
+            f"ov={meta['overlap']:.2f} dr={meta['density_ratio']:.2f}: fusion "
+            f"{'ok' if d['success'] else 'FAIL'} {d['rot_deg']:.3f}° "
+            f"{100 * d['scale_rel']:.3f}% {d['time_s']:.2f} s; baseline "
+            f"{'ok' if b['success'] else 'FAIL'} {b['time_s']:.2f} s",
+            flush=True,
+        )
+    cols = [
+        ("method", "method", ""),
+        ("pairs", "pairs", "d"),
+        ("success_pct", "success %", ".1f"),
+        ("refused_pct", "refused %", ".1f"),
+        ("rot_deg_med", "rot° med", ".4f"),
+        ("trans_pct_med", "trans % med", ".4f"),
+        ("scale_pct_med", "scale % med", ".4f"),
+        ("time_med_s", "time med s", ".2f"),
+        ("time_p95_s", "time p95 s", ".2f"),
+    ]
+    tables = {}
+    for name, sel in (
+        ("main (100k source, 500k target)", [r for r in records if r["set"] == "main"]),
+        ("density sweep (0.1–10)", [r for r in records if r["set"] == "density"]),
+        (
+            "main, subset with every chain",
+            [r for r in records if r["set"] == "main" and r["pair"] < args.subset],
+        ),
+        (
+            "main, subset with probreg",
+            [r for r in records if r["set"] == "main" and r["pair"] < args.probreg],
+        ),
+    ):
+        methods = sorted({m for r in sel for m in r if isinstance(r[m], dict)})
+        rows = [summarise(sel, m) for m in methods]
+        tables[name] = rows
+        print(f"\n{name}:")
+        print_table(rows, cols)
+    cpd_rows = [] if args.no_cpd else cpd_scaling()
+    if cpd_rows:
+        print("\nCPD scaling:")
+        print_table(
+            cpd_rows,
+            [
+                ("method", "method", ""),
+                ("points", "points", "d"),
+                ("time_s", "time s", ".2f"),
+                ("rot_deg", "rot°", ".4f"),
+                ("scale_rel", "scale err", ".5f"),
+                ("trans_m", "trans m", ".5f"),
+                ("peak_rss_mb", "peak MB", ".0f"),
+            ],
+        )
+    write_json(
+        args.out / "bench_register.json", {"pairs": records, "tables": tables, "cpd": cpd_rows}
+    )
+
+
+if __name__ == "__main__":
+    if len(sys.argv) >= 2 and sys.argv[1] == "--worker":
+        res = run_pair(sys.argv[2], sys.argv[3].split(","))
+        print("@@" + json.dumps(res))
+    else:
+        main()
