@@ -92,19 +92,21 @@ def run_tile(task: TileTask) -> TileResult:
     k = min(task.k, len(allp) - 1)
     if k < 1:
         return TileResult(0, 0.0, 0.0, 0.0, hist, len(pts))
-    d, _ = cKDTree(allp).query(pts, k=k + 1, workers=1)
-    mean = d[:, 1:].mean(axis=1)
-    edge = np.minimum.reduce([pts[:, 0] - x0, x1 - pts[:, 0], pts[:, 1] - y0, y1 - pts[:, 1]])
-    uncertain = int(np.sum(d[:, -1] > edge + m))
-    hist += np.histogram(mean, _BINS)[0]
-    return TileResult(
-        len(pts),
-        float(mean.sum()),
-        float((mean * mean).sum()),
-        float(d[:, 1].sum()),
-        hist,
-        uncertain,
-    )
+    tree = cKDTree(allp)
+    res = TileResult(len(pts), 0.0, 0.0, 0.0, hist, 0)
+    # Query in slices: the (points x k) distance and index arrays stay near 100 MB.
+    step = max(1, 1_000_000 // (k + 1))
+    for s in range(0, len(pts), step):
+        q = pts[s : s + step]
+        d, _ = tree.query(q, k=k + 1, workers=1)
+        mean = d[:, 1:].mean(axis=1)
+        edge = np.minimum.reduce([q[:, 0] - x0, x1 - q[:, 0], q[:, 1] - y0, y1 - q[:, 1]])
+        res.uncertain += int(np.sum(d[:, -1] > edge + m))
+        res.hist += np.histogram(mean, _BINS)[0]
+        res.sum_mean += float(mean.sum())
+        res.sum_sq += float((mean * mean).sum())
+        res.sum_nn += float(d[:, 1].sum())
+    return res
 
 
 def plan_tiles(path: Path, tile_points: int, chunk_points: int) -> list[tuple[float, ...]]:
