@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from typing import Any, Generic, Protocol, TypeVar
 
 from fusion.config import ExecutorConfig
-from fusion.errors import FusionError, MissingDependency
+from fusion.errors import FusionError
+from fusion.optional import optional_import
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -208,10 +209,8 @@ class DaskExecutor:
         max_in_flight: int = 4,
         retries: int = 2,
     ) -> None:
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError as exc:
-            raise MissingDependency("distributed", "dist", "the dask executor") from exc
+        distributed = optional_import("distributed", "dist", "the dask executor")
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
         self.max_in_flight = max(1, max_in_flight)
         self.retries = retries
         self._cluster = None

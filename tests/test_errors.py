@@ -49,3 +49,13 @@ def test_disk_space_check_refuses_before_writing(tmp_path) -> None:
     with pytest.raises(ResourceError, match="needs about .* MiB but only"):
         check_disk_space(tmp_path, 10**18, what="an exabyte")
     assert ResourceError("x").exit_code == 7
+
+
+def test_optional_import_names_the_extra() -> None:
+    from fusion.errors import MissingDependency
+    from fusion.optional import optional_import
+
+    assert optional_import("json", "x", "y").dumps([]) == "[]"
+    with pytest.raises(MissingDependency, match=r"pip install 'fusion\[learned\]'") as err:
+        optional_import("no_such_package_zz.sub", "learned", "the deepgmr registrator")
+    assert err.value.package == "no_such_package_zz"

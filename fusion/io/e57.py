@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from fusion.errors import InputError, MissingDependency
+from fusion.errors import InputError
 from fusion.geometry import rotation_from_quaternion
 from fusion.io._common import to_uint8_colour
 from fusion.io._registry import register_reader
+from fusion.optional import optional_import
 from fusion.types import F64, U8, Cloud
 
 log = logging.getLogger(__name__)
@@ -46,11 +47,8 @@ def read_e57(path: str | os.PathLike[str]) -> Cloud:
         MissingDependency: pye57 is not installed.
         InputError: the file is corrupt, has no scans, or has no valid points.
     """
-    try:
-        import pye57
-        from pye57 import libe57
-    except ImportError as exc:
-        raise MissingDependency("pye57", "e57", "reading E57 files") from exc
+    pye57 = optional_import("pye57", "e57", "reading E57 files")
+    libe57 = optional_import("pye57.libe57", "e57", "reading E57 files")
     p = Path(path)
     if not p.is_file():
         raise InputError(p, "file does not exist")

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from fusion.errors import InputError, MissingDependency
+from fusion.errors import InputError
+from fusion.optional import optional_import
 from fusion.sfm.images import ImageInfo
 from fusion.types import F64
 
@@ -92,10 +93,7 @@ def align_to_gps(
     """
     import pycolmap
 
-    try:
-        import pyproj  # noqa: F401
-    except ImportError as exc:
-        raise MissingDependency("pyproj", "geo", "alignment to EXIF GPS positions") from exc
+    optional_import("pyproj", "geo", "alignment to EXIF GPS positions")
     registered = {rec.images[i].name for i in rec.reg_image_ids()}
     with_gps = [i for i in infos if i.gps is not None and i.name in registered]
     if len(with_gps) < 3:

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fusion.errors import ConfigError, InputError, MissingDependency, StageFailed
+from fusion.errors import ConfigError, InputError, StageFailed
+from fusion.optional import optional_import
 from fusion.progress import track
 from fusion.sfm.images import ImageInfo, list_images
 from fusion.sfm.options import SfmOptions
@@ -59,10 +60,7 @@ class SfmResult:
 
 def require_pycolmap() -> None:
     """Raise :class:`MissingDependency` naming the `sfm` extra when pycolmap is missing."""
-    try:
-        import pycolmap  # noqa: F401
-    except ImportError as exc:
-        raise MissingDependency("pycolmap", "sfm", "Structure-from-Motion") from exc
+    optional_import("pycolmap", "sfm", "Structure-from-Motion")
 
 
 def feature_image_size(infos: Sequence[ImageInfo], options: SfmOptions) -> int:

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
-from fusion.errors import MissingDependency
+from fusion.optional import optional_import
 from fusion.synth._random import STREAM_LIDAR, hash_normal, hash_uniform
 from fusion.synth.spec import LidarSpec, SceneSpec
 from fusion.synth.texture import luma
@@ -101,10 +101,7 @@ def station_origins(world: SyntheticWorld) -> NDArray[np.float64]:
 @lru_cache(maxsize=8)
 def crs_wkt(epsg: int) -> str:
     """WKT of an EPSG code (needs pyproj, the ``geo`` extra)."""
-    try:
-        import pyproj
-    except ImportError as exc:
-        raise MissingDependency("pyproj", "geo", "writing a CRS into the LiDAR file") from exc
+    pyproj = optional_import("pyproj", "geo", "writing a CRS into the LiDAR file")
     return str(pyproj.CRS.from_epsg(epsg).to_wkt())
 
 

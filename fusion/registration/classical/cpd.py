@@ -25,7 +25,7 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from fusion.errors import MissingDependency
+from fusion.optional import optional_import
 from fusion.registration.base import RegistratorConfig, register_registrator
 from fusion.registration.preprocess import fitness_rmse, subsample
 from fusion.types import F64, RegistrationResult, Sim3
@@ -268,12 +268,7 @@ class ProbregCpd:
         seed: int = 0,
     ) -> RegistrationResult:
         """Fit the (subsampled) source to the (subsampled) target with probreg."""
-        try:
-            from probreg import cpd
-        except ImportError as exc:
-            raise MissingDependency(
-                "probreg", "registration", "the cpd_probreg registrator"
-            ) from exc
+        cpd = optional_import("probreg.cpd", "registration", "the cpd_probreg registrator")
         t0 = time.perf_counter()
         cfg = self.cfg
         c = target.mean(axis=0)

@@ -10,7 +10,7 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from fusion.errors import MissingDependency
+from fusion.optional import optional_import
 from fusion.registration.base import RegistratorConfig, register_registrator
 from fusion.registration.classical.icp import _kernel, refine_open3d
 from fusion.registration.preprocess import fitness_rmse
@@ -107,12 +107,7 @@ class SmallGicp:
         seed: int = 0,
     ) -> RegistrationResult:
         """Refine rotation and translation; (N, 3) source, (M, 3) target."""
-        try:
-            import small_gicp
-        except ImportError as exc:
-            raise MissingDependency(
-                "small_gicp", "registration", "the small_gicp registrator"
-            ) from exc
+        small_gicp = optional_import("small_gicp", "registration", "the small_gicp registrator")
         t0 = time.perf_counter()
         cfg = self.cfg
         moved = T_target_source_init.apply(source)
