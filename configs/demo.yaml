@@ -15,8 +15,15 @@ stages:
       lidar:
         format: laz
         angular_resolution_deg: 0.25
+        stations:              # the default three set-ups plus one close to the statue
+          - {position: [-4.0, -2.4, 1.5]}
+          - {position: [-0.5, 2.0, 1.7]}
+          - {position: [4.0, -2.5, 1.4]}
+          - {position: [3.2, 0.9, 1.6]}
       photos:
         count: 24
+      photo_cloud:
+        crop_radius: 1.5       # the photogrammetry covers the statue and the floor around it
   frames:
     type: frames               # the scene's handheld-style video: keep the sharp frames
     inputs: {video: scene.video}
@@ -30,6 +37,13 @@ stages:
     type: align_axes
     inputs: {lidar: scene.lidar}
     min_confidence: 0.3
+  register:
+    type: register             # photo cloud (arbitrary scale, frame) onto the LiDAR: T_lidar_photo
+    inputs: {photo_cloud: scene.photo_cloud, lidar: align.lidar}
+    hints:
+      # Where the statue stands in the axis-aligned scan (a user picks this in a viewer): the
+      # statue is a small part of the whole building, and the search is surer near it.
+      roi: {centre: [500001.38, 5399999.35, 100.9], radius: 3.0}
   metrics:
     type: metrics              # kNN, covariance features, object sizes against the truth
     inputs: {cloud: align.lidar, truth: scene.truth}

@@ -57,27 +57,36 @@ def make_pair(
     noise: float = 0.002,
 ) -> Pair:
     """A pair with log-uniform scale, uniform rotation, overlap (share of the target region
-    the source region covers, by points) and density ratio (source / target points per area)."""
+    the source region covers, by points) and density ratio (source / target points per area).
+
+    With ``source_points`` the target holds ``target_points`` points (random subset; fewer only
+    when the region has fewer) and the density ratio follows from the counts. Without it the
+    density ratio is drawn log-uniform in 0.1–10 (or given): the source keeps 100k points where
+    it can and the target is thinned to match (``target_points`` is then an upper bound).
+    """
     ov = overlap if overlap is not None else rng.uniform(0.3, 1.0)
-    dr = (
-        density_ratio
-        if density_ratio is not None
-        else math.exp(rng.uniform(math.log(0.1), math.log(10)))
-    )
     r_s = 0.75 * size
     d_l = np.linalg.norm(lidar - centre, axis=1)
     inner = int((d_l <= r_s).sum())
     r_t = float(np.quantile(d_l, min(1.0, inner / ov / len(lidar)))) if ov < 1 else r_s
     tgt = lidar[d_l <= r_t]
-    n_inner_t = min(target_points, len(tgt)) * inner / max(len(tgt), 1)
-    if len(tgt) > target_points:
-        tgt = tgt[rng.choice(len(tgt), target_points, replace=False)]
     src_all = photo[np.linalg.norm(photo - centre, axis=1) <= r_s]
-    n_s = (
-        source_points if source_points is not None else int(np.clip(dr * n_inner_t, 3000, 400_000))
-    )
+    inner_share = inner / max(len(tgt), 1)  # share of the target region on the object
     if source_points is not None:
-        dr = n_s / max(n_inner_t, 1)
+        n_t = min(target_points, len(tgt))
+        n_s = source_points
+        dr = n_s / max(n_t * inner_share, 1)
+    else:
+        dr = (
+            density_ratio
+            if density_ratio is not None
+            else math.exp(rng.uniform(math.log(0.1), math.log(10)))
+        )
+        n_t_inner = min(100_000 / dr, min(target_points, len(tgt)) * inner_share)
+        n_t = int(n_t_inner / inner_share)
+        n_s = round(dr * n_t_inner)
+    if n_t < len(tgt):
+        tgt = tgt[rng.choice(len(tgt), n_t, replace=False)]
     pick = rng.choice(len(src_all), n_s, replace=n_s > len(src_all))
     src = src_all[pick] + rng.normal(0, noise, (n_s, 3))
     s = math.exp(rng.uniform(math.log(scale_range[0]), math.log(scale_range[1])))

@@ -228,7 +228,23 @@ def main() -> None:
         print("generating the scene ...", flush=True)
         generate_scene(
             SceneSpec.model_validate(
-                {"seed": args.seed, "photos": {"count": 8, "width": 320, "height": 240}}
+                {
+                    "seed": args.seed,
+                    "photos": {"count": 8, "width": 320, "height": 240},
+                    # dense enough that every target holds 500k points near the object
+                    "lidar": {
+                        "format": "las",
+                        "angular_resolution_deg": 0.1,
+                        "stations": [
+                            {"position": [-4.0, -2.4, 1.5]},
+                            {"position": [-0.5, 2.0, 1.7]},
+                            {"position": [4.0, -2.5, 1.4]},
+                            {"position": [3.2, 0.9, 1.6]},  # two close to the statue
+                            {"position": [0.2, -2.2, 1.5]},
+                        ],
+                    },
+                    "photo_cloud": {"points": 600_000},
+                }
             ),
             args.scene,
             progress=False,
@@ -240,7 +256,17 @@ def main() -> None:
     jobs = []
     for i in range(args.pairs + args.density):
         sweep = i >= args.pairs
-        p = make_pair(lidar, photo, centre, size, rng, source_points=None if sweep else 100_000)
+        k = i - args.pairs  # density sweep: ratios log-spaced over 0.1–10
+        ratio = 0.1 * 100 ** (k / max(args.density - 1, 1)) if sweep else None
+        p = make_pair(
+            lidar,
+            photo,
+            centre,
+            size,
+            rng,
+            source_points=None if sweep else 100_000,
+            density_ratio=ratio,
+        )
         f = pair_dir / f"pair_{i:03d}.npz"
         np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=size)
         methods = list(METHODS_ALL)

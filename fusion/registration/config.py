@@ -25,6 +25,9 @@ class PreprocessConfig(StrictModel):
     """At most this many source points after voxelisation (random subset beyond)."""
     max_target_points: int = Field(default=40_000, gt=10)
     """At most this many target points after voxelisation (random subset beyond)."""
+    sparse_voxel_ratio: float = Field(default=0.2, ge=0, lt=1)
+    """Drop voxels holding fewer points than this share of the median voxel count (isolated
+    outliers of dense clouds; a sparse scan loses nothing). 0: keep every voxel."""
     outlier_neighbours: int = Field(default=16, gt=0)
     """Neighbours of the statistical outlier removal."""
     outlier_std_ratio: float = Field(default=3.0, ge=0)
@@ -108,7 +111,7 @@ class HintsConfig(StrictModel):
 class ChecksConfig(StrictModel):
     """When a result is refused (RegistrationFailed)."""
 
-    min_fitness: float = Field(default=0.5, ge=0, le=1)
+    min_fitness: float = Field(default=0.7, ge=0, le=1)
     """Least share of source points with a target point within `inlier_distance`."""
     inlier_distance: float = Field(default=2.0, gt=0)
     """Inlier distance of the final fitness / RMSE, in fine resolutions."""
@@ -119,19 +122,23 @@ class ChecksConfig(StrictModel):
     restarts: int = Field(default=2, ge=0)
     """The first fine step is restarted from this many distinct coarse runner-ups (> 10° or
     > 10 % in scale from the winner); the best fitness wins and finishes the chain."""
-    restart_points: int = Field(default=2000, gt=10)
+    restart_points: int = Field(default=1000, gt=10)
     """Source points the restarts use (a random subset)."""
-    restart_iterations: int = Field(default=15, gt=0)
+    restart_iterations: int = Field(default=12, gt=0)
     """Iterations of the first fine step in a restart."""
     flip_restarts: bool = True
-    """Also restart from half turns of the winner about the source's principal axes (the
-    alignments near-symmetric objects confuse)."""
-    max_rival_fitness: float = Field(default=0.97, gt=0)
-    """Refuse when a restart that ends elsewhere (> 2° or > 2 % in scale) reaches this share of
-    the winner's fitness within `rival_distance` (ambiguous alignment)."""
-    rival_distance: float = Field(default=0.5, gt=0)
+    """Also restart from turns of the winner about the source's principal axes by each of
+    `flip_angles_deg` (the alignments near-symmetric objects and rectangular rooms confuse)."""
+    flip_angles_deg: list[float] = Field(default_factory=lambda: [90.0, 180.0, 270.0])
+    """Angles of the turns about each principal axis tried by `flip_restarts`."""
+    max_rival_fitness: float = Field(default=0.95, gt=0)
+    """Refuse when the best restart that ends elsewhere (> 2° or > 2 % in scale), refined by
+    the whole chain, reaches this share of the winner's structure-weighted fitness (an
+    ambiguous alignment: a symmetric object). Weights are each source point's surface
+    variation, so floors and walls that fit any twin alike do not dilute the comparison."""
+    rival_distance: float = Field(default=2.0, gt=0)
     """Inlier distance of the winner-versus-rival comparison, in fine resolutions."""
-    max_fine_scale_change: float = Field(default=1.25, gt=1)
+    max_fine_scale_change: float = Field(default=1.5, gt=1)
     """Refuse when the fine chain changes the coarse scale by more than this factor."""
 
 

@@ -44,13 +44,23 @@ def check_points(xyz: Any, name: str, *, min_points: int = 10) -> F64:
     return p
 
 
-def median_spacing(xyz: F64, *, sample: int = 4000, seed: int = 0) -> float:
-    """Median nearest-neighbour distance of (N, 3) points, in their units (sampled)."""
+def median_spacing(
+    xyz: F64, *, sample: int = 4000, max_tree_points: int = 200_000, seed: int = 0
+) -> float:
+    """Median nearest-neighbour distance of (N, 3) points, in their units (sampled).
+
+    Beyond ``max_tree_points`` the neighbours are searched in a random share ``f`` of the
+    points and the spacing is scaled by ``sqrt(f)`` (points on surfaces: spacing goes as one
+    over the square root of the density)."""
     rng = np.random.default_rng(seed)
+    correction = 1.0
+    if len(xyz) > max_tree_points:
+        correction = float(np.sqrt(max_tree_points / len(xyz)))
+        xyz = xyz[rng.choice(len(xyz), max_tree_points, replace=False)]
     pick = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
-    tree = cKDTree(xyz)
-    d, _ = tree.query(pick, k=2)
-    spacing = float(np.median(d[:, 1]))
+    tree = cKDTree(xyz, balanced_tree=False, compact_nodes=False)  # faster to build
+    d, _ = tree.query(pick, k=2, workers=-1)
+    spacing = float(np.median(d[:, 1])) * correction
     if spacing <= 0:  # many duplicate points
         positive = d[:, 1][d[:, 1] > 0]
         spacing = float(np.median(positive)) if len(positive) else 1.0
@@ -64,8 +74,14 @@ def robust_radius(xyz: F64, centre: F64) -> float:
     return float(np.sqrt(np.mean(r[keep] ** 2))) or 1.0
 
 
-def voxel_downsample(xyz: F64, voxel: float) -> F64:
-    """One point per occupied voxel of edge ``voxel`` (the centroid of its points), (K, 3)."""
+def voxel_downsample(xyz: F64, voxel: float, *, sparse_ratio: float = 0.0) -> F64:
+    """One point per occupied voxel of edge ``voxel`` (the centroid of its points), (K, 3).
+
+    With ``sparse_ratio`` > 0, voxels holding fewer than ``sparse_ratio`` × the median count
+    are dropped: voxelising a dense cloud turns each scattered outlier into a voxel of its
+    own, as heavy as a voxel of surface (1 % outliers in a photogrammetry cloud can become a
+    quarter of its voxels), while a sparse scan (median 1–3 points per voxel) loses nothing.
+    """
     if voxel <= 0 or len(xyz) == 0:
         return xyz
     cells = np.floor((xyz - xyz.min(axis=0)) / voxel).astype(np.int64)
@@ -75,7 +91,11 @@ def voxel_downsample(xyz: F64, voxel: float) -> F64:
     out = np.empty((len(counts), 3))
     for j in range(3):
         out[:, j] = np.bincount(inverse, weights=xyz[:, j], minlength=len(counts))
-    return out / counts[:, None]
+    out /= counts[:, None]
+    if sparse_ratio > 0:
+        keep = counts >= sparse_ratio * float(np.median(counts))
+        out = out[keep]
+    return out
 
 
 def subsample(xyz: F64, max_points: int, seed: int = 0) -> F64:
@@ -92,7 +112,7 @@ def remove_outliers(xyz: F64, *, neighbours: int = 16, std_ratio: float = 3.0) -
     """
     if len(xyz) <= neighbours + 1 or std_ratio <= 0:
         return xyz
-    d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1)
+    d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=-1)
     mean_d = d[:, 1:].mean(axis=1)
     keep = mean_d <= mean_d.mean() + std_ratio * mean_d.std()
     return xyz[keep]
@@ -100,11 +120,30 @@ def remove_outliers(xyz: F64, *, neighbours: int = 16, std_ratio: float = 3.0) -
 
 @dataclass(frozen=True)
 class Features:
-    """An Open3D cloud with normals and its FPFH features (for RANSAC / FGR)."""
+    """An Open3D cloud with normals and its FPFH features (for RANSAC / FGR).
 
-    pcd: o3d.geometry.PointCloud
-    fpfh: o3d.pipelines.registration.Feature
+    Attributes:
+        pcd: the points with normals (None when there were too few points for features).
+        fpfh: their FPFH features (33 × N), or None.
+        voxel: the voxel edge they were computed at, the points' units.
+        xyz: (N, 3) the points.
+    """
+
+    pcd: o3d.geometry.PointCloud | None
+    fpfh: o3d.pipelines.registration.Feature | None
     voxel: float
+    xyz: F64
+
+    def scaled(self, s: float) -> Features:
+        """The same features on the points scaled by ``s`` about the origin (FPFH is a
+        histogram of angles: computed at radii scaled by ``s`` it does not change)."""
+        if s == 1.0 or self.pcd is None:
+            return self if s == 1.0 else Features(None, None, self.voxel * s, self.xyz * s)
+        import open3d as o3d
+
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(self.xyz * s))
+        pcd.normals = self.pcd.normals
+        return Features(pcd=pcd, fpfh=self.fpfh, voxel=self.voxel * s, xyz=self.xyz * s)
 
 
 def fpfh_features(
@@ -124,7 +163,7 @@ def fpfh_features(
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(  # type: ignore[call-arg]
         pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=feature_factor * voxel, max_nn=max_nn)
     )
-    return Features(pcd=pcd, fpfh=fpfh, voxel=voxel)
+    return Features(pcd=pcd, fpfh=fpfh, voxel=voxel, xyz=xyz)
 
 
 def estimate_normals(xyz: F64, radius: float, max_nn: int = 30) -> np.ndarray:
@@ -141,7 +180,7 @@ def estimate_normals(xyz: F64, radius: float, max_nn: int = 30) -> np.ndarray:
 
 def nn_distances(source_in_target: F64, target_tree: cKDTree, max_distance: float) -> F64:
     """(N,) distance of each point to its nearest target point (inf beyond ``max_distance``)."""
-    d, _ = target_tree.query(source_in_target, k=1, distance_upper_bound=max_distance)
+    d, _ = target_tree.query(source_in_target, k=1, distance_upper_bound=max_distance, workers=-1)
     return np.asarray(d, dtype=np.float64)
 
 

@@ -7,6 +7,7 @@ or raises :class:`~fusion.errors.RegistrationFailed` with the diagnostics.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -49,6 +50,11 @@ class PreparedCloud:
     voxel: float
     points_in: int
 
+    @functools.cached_property
+    def tree(self) -> cKDTree:
+        """A KD-tree of ``xyz`` (built once)."""
+        return cKDTree(self.xyz)
+
 
 @dataclass
 class RegistrationOutcome:
@@ -71,14 +77,15 @@ class RegistrationOutcome:
 
 
 def prepare_cloud(xyz: F64, cfg: PreprocessConfig, max_points: int, seed: int) -> PreparedCloud:
-    """Voxel-downsample (N, 3) points at ``voxel_factor`` × their median spacing, cap the count,
-    remove statistical outliers."""
+    """Voxel-downsample (N, 3) points at ``voxel_factor`` × their median spacing (dropping
+    sparse voxels), cap the count, remove statistical outliers."""
     spacing = median_spacing(xyz, seed=seed)
     voxel = cfg.voxel_factor * spacing
-    down = voxel_downsample(xyz, voxel)
+    sparse = cfg.sparse_voxel_ratio
+    down = voxel_downsample(xyz, voxel, sparse_ratio=sparse)
     if len(down) > max_points:  # coarser voxels keep the sampling even
         voxel *= float(np.sqrt(len(down) / max_points))
-        down = subsample(voxel_downsample(xyz, voxel), max_points, seed)
+        down = subsample(voxel_downsample(xyz, voxel, sparse_ratio=sparse), max_points, seed)
     down = remove_outliers(down, neighbours=cfg.outlier_neighbours, std_ratio=cfg.outlier_std_ratio)
     return PreparedCloud(xyz=down, spacing=spacing, voxel=voxel, points_in=len(xyz))
 
@@ -155,30 +162,52 @@ def _fitness(
     """Final fitness, inlier RMSE, residuals (inf beyond 4 inlier distances), resolution."""
     resolution = max(pt.voxel, T.scale * ps.voxel)
     inlier = cfg.checks.inlier_distance * resolution
-    residuals = nn_distances(T.apply(ps.xyz), cKDTree(pt.xyz), 4 * inlier)
+    residuals = nn_distances(T.apply(ps.xyz), pt.tree, 4 * inlier)
     inl = residuals <= inlier
     fitness = float(inl.mean())
     rmse = float(np.sqrt(np.mean(residuals[inl] ** 2))) if inl.any() else float("inf")
     return fitness, rmse, residuals, resolution
 
 
-def _tight_fitness(ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig) -> float:
-    """Share of source points within ``checks.rival_distance`` resolutions of the target: a
-    stricter score that separates an alignment from its near-symmetric twin."""
+def structure_weights(xyz: F64, neighbours: int = 16) -> F64:
+    """(N,) weight of each of the (N, 3) points: the surface variation λ₃ / (λ₁ + λ₂ + λ₃) of
+    its ``neighbours`` nearest points (0 on a plane, 1/3 for isotropic scatter).
+
+    Planes (floors, walls) fit equally well under many wrong alignments; corners, edges and
+    curved detail do not, so scores weighted by this tell an alignment from its twins."""
+    k = min(neighbours, len(xyz))
+    _, idx = cKDTree(xyz).query(xyz, k=k, workers=-1)
+    nb = xyz[idx]
+    nb = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    ev = np.linalg.eigvalsh(cov)
+    return np.asarray(ev[:, 0] / np.maximum(ev.sum(axis=1), 1e-300), dtype=np.float64)
+
+
+def _tight_fitness(
+    ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, weights: F64
+) -> float:
+    """Share of the source's structure (``weights``) within ``checks.rival_distance``
+    resolutions of the target: a stricter score that separates an alignment from its
+    near-symmetric twin."""
     _, _, residuals, resolution = _fitness(ps, pt, T, cfg)
-    return float(np.mean(residuals <= cfg.checks.rival_distance * resolution))
+    inside = residuals <= cfg.checks.rival_distance * resolution
+    return float(np.sum(weights * inside) / max(float(np.sum(weights)), 1e-300))
 
 
-def _flips(source_in_target: F64, T: Sim3) -> list[Sim3]:
-    """``T`` followed by a half turn about each principal axis of the mapped source (through
-    its centroid): the alignments a near-symmetric object confuses with the right one."""
+def _flips(source_in_target: F64, T: Sim3, angles_deg: list[float]) -> list[Sim3]:
+    """``T`` followed by a turn by each of ``angles_deg`` about each principal axis of the mapped
+    source (through its centroid): the alignments a near-symmetric object confuses with the
+    right one."""
+    from scipy.spatial.transform import Rotation
+
     c = source_in_target.mean(axis=0)
     _, V = np.linalg.eigh(np.cov((source_in_target - c).T))
     out = []
     for i in range(3):
-        v = V[:, i]
-        R = 2.0 * np.outer(v, v) - np.eye(3)
-        out.append(Sim3(1.0, R, c - R @ c) @ T)
+        for angle in angles_deg:
+            R = Rotation.from_rotvec(np.radians(angle) * V[:, i]).as_matrix()
+            out.append(Sim3(1.0, R, c - R @ c) @ T)
     return out
 
 
@@ -189,16 +218,17 @@ def _restarts(
     coarse: RegistrationResult | None,
     cfg: RegistrationConfig,
     seed: int,
-) -> list[tuple[float, Sim3]]:
+) -> list[tuple[float, Sim3, float]]:
     """The first fine step run again from the coarse step's distinct runner-ups (up to
-    ``checks.restarts``) and from half turns of the winner about the source's principal axes
-    (``checks.flip_restarts``): (fitness, T) each."""
+    ``checks.restarts``) and from turns of the winner about the source's principal axes
+    by ``checks.flip_angles_deg`` (``checks.flip_restarts``): (fitness, T, scale of the
+    start) each."""
     starts: list[Sim3] = []
     if coarse is not None:
         for alt in coarse.diagnostics.get("alternatives", [])[: cfg.checks.restarts]:
             starts.append(Sim3.from_matrix(np.asarray(alt["matrix"])))
     if cfg.checks.flip_restarts:
-        starts += _flips(T_best.apply(ps.xyz), T_best)
+        starts += _flips(T_best.apply(ps.xyz), T_best, cfg.checks.flip_angles_deg)
     out = []
     # A quick version of the first step on a subset: enough to tell right from flipped.
     first = cfg.fine[:1]
@@ -210,9 +240,26 @@ def _restarts(
         subsample(ps.xyz, cfg.checks.restart_points, seed), ps.spacing, ps.voxel, ps.points_in
     )
     for k, T0 in enumerate(starts):
-        T_r, _ = _fine_chain(ps_sub, pt, T0, sub, seed + 100 + k)
-        out.append((_fitness(ps_sub, pt, T_r, cfg)[0], T_r))
+        T_r = _quick_refine(ps_sub, pt, T0, sub, seed + 100 + k)
+        out.append((_fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale))
     return out
+
+
+def _quick_refine(
+    ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, seed: int
+) -> Sim3:
+    """The fine chain of ``cfg`` from ``T``; a point-to-point ICP step reuses the target's
+    KD-tree (restarts run it many times on the same target)."""
+    from fusion.registration.classical.icp import IcpPointToPoint
+
+    for i, section in enumerate(cfg.fine):
+        reg = build_registrator(section)
+        resolution = max(pt.voxel, T.scale * ps.voxel)
+        if isinstance(reg, IcpPointToPoint):
+            T = reg.refine(ps.xyz, pt.xyz, pt.tree, T, resolution).T_target_source
+        else:
+            T, _ = _fine_chain(ps, pt, T, cfg.model_copy(update={"fine": [section]}), seed + i)
+    return T
 
 
 def _distinct(a: Sim3, b: Sim3) -> bool:
@@ -278,23 +325,30 @@ def register_clouds(
     ps_sub = PreparedCloud(
         subsample(ps.xyz, cfg.checks.restart_points, seed), ps.spacing, ps.voxel, ps.points_in
     )
-    tries = [(_fitness(ps_sub, pt, T, cfg)[0], T)]
+    tries = [(_fitness(ps_sub, pt, T, cfg)[0], T, coarse_scale)]
     tries += _restarts(ps, pt, T, coarse_result, cfg, seed)
     restart: dict[str, Any] | None = None
     if len(tries) > 1:
-        best_f, best_T = max(tries, key=lambda x: x[0])
+        best_f, best_T, start_scale = max(tries, key=lambda x: x[0])
         if best_T is not T:  # a restart won: finish it with the rest of the chain
             log.info("a restart fits better (%.3f > %.3f); taking it", best_f, tries[0][0])
+            coarse_scale = start_scale  # the scale check compares with where it started
             T, _ = _fine_chain(ps, pt, best_T, cfg.model_copy(update={"fine": cfg.fine[1:]}), seed)
         others = sorted((t for t in tries if _distinct(t[1], T)), key=lambda x: -x[0])
         steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
         if others and others[0][0] >= cfg.checks.max_rival_fitness * best_f:
             # A quick restart that scores close: refine it fully before calling it a rival.
+            # The whole chain on the restarts' subset, compared by structure-weighted fitness.
             t0 = time.perf_counter()
-            T_r, _ = _fine_chain(ps, pt, others[0][1], cfg, seed + 200)
-            f_best, f_r = _tight_fitness(ps, pt, T, cfg), _tight_fitness(ps, pt, T_r, cfg)
-            if f_r > f_best:
-                T, T_r, f_best, f_r = T_r, T, f_r, f_best
+            weights = structure_weights(ps_sub.xyz)
+            T_r, _ = _fine_chain(ps_sub, pt, others[0][1], cfg, seed + 200)
+            f_best = _tight_fitness(ps_sub, pt, T, cfg, weights)
+            f_r = _tight_fitness(ps_sub, pt, T_r, cfg, weights)
+            if f_r > f_best:  # the rival wins: finish it on every source point
+                log.info("the refined rival fits better (%.3f > %.3f); taking it", f_r, f_best)
+                T_r_all, _ = _fine_chain(ps, pt, T_r, cfg, seed + 300)
+                T, T_r, f_best, f_r = T_r_all, T, f_r, f_best
+                coarse_scale = others[0][2]
             steps.append({"step": "rival refined", "time_s": time.perf_counter() - t0})
             if _distinct(T_r, T):
                 restart = {

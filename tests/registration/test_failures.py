@@ -117,3 +117,27 @@ def test_hints_pairs_give_the_initial_transform() -> None:
     )
     T = initial_from_hints(cfg.hints)
     assert np.allclose(T.matrix, T_TRUE.matrix, atol=1e-9)
+
+
+def test_a_symmetric_object_is_refused_as_ambiguous() -> None:
+    """A bare box (symmetric under half turns about its three axes) cannot be registered
+    uniquely: a restart from a turned start fits as well, and the result is refused."""
+    from golden import box_surface
+
+    from fusion.geometry import random_rotation
+    from fusion.types import Sim3
+
+    rng = np.random.default_rng(5)
+    box = box_surface(rng, (0.0, 0.0, 0.0), (1.0, 0.6, 0.35), 12000)
+    T = Sim3(2.5, random_rotation(rng), np.array([3.0, -1.0, 0.5]))
+    with pytest.raises(RegistrationFailed, match="ambiguous"):
+        register_clouds(box[:6000] + rng.normal(0, 0.002, (6000, 3)), T.apply(box[6000:]))
+
+
+def test_structure_weights_are_zero_on_planes_and_high_on_scatter() -> None:
+    from fusion.registration.run import structure_weights
+
+    rng = np.random.default_rng(6)
+    w = structure_weights(np.vstack([_plane(rng, 2000), rng.normal(size=(500, 3)) + 5.0]))
+    assert np.median(w[:2000]) < 1e-6
+    assert np.median(w[2000:]) > 0.15

@@ -89,9 +89,15 @@ class IcpPointToPoint:
     ) -> RegistrationResult:
         """Refine ``T_target_source_init``; (N, 3) source, (M, 3) target, resolution in target
         units."""
+        return self.refine(source, target, cKDTree(target), T_target_source_init, resolution)
+
+    def refine(
+        self, source: F64, target: F64, tree: cKDTree, T_target_source_init: Sim3, resolution: float
+    ) -> RegistrationResult:
+        """:meth:`register` with a KD-tree of ``target`` built by the caller (reused by the
+        restarts of the registration pipeline)."""
         t0 = time.perf_counter()
         cfg = self.cfg
-        tree = cKDTree(target)
         T = T_target_source_init
         d_max = cfg.max_distance * resolution
         converged = False
@@ -99,7 +105,7 @@ class IcpPointToPoint:
         it = 0
         for it in range(1, cfg.max_iterations + 1):
             moved = T.apply(source)
-            d, idx = tree.query(moved, k=1, distance_upper_bound=d_max)
+            d, idx = tree.query(moved, k=1, distance_upper_bound=d_max, workers=-1)
             ok = np.isfinite(d)
             if ok.sum() < 10:
                 break
@@ -242,7 +248,7 @@ class IcpPointToPlane:
         it = 0
         for it in range(1, cfg.max_iterations + 1):  # noqa: B007  (reported after the loop)
             x = T.apply(source)
-            d, idx = tree.query(x, k=1, distance_upper_bound=d_max)
+            d, idx = tree.query(x, k=1, distance_upper_bound=d_max, workers=-1)
             ok = np.isfinite(d)
             if ok.sum() < 10:
                 break

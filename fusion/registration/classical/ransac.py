@@ -25,6 +25,7 @@ from pydantic import Field
 
 from fusion.registration.base import RegistratorConfig, register_registrator
 from fusion.registration.preprocess import (
+    Features,
     fpfh_features,
     robust_radius,
     subsample,
@@ -53,12 +54,12 @@ class _FeatureConfig(RegistratorConfig):
     """Scale hypotheses span `[lo, hi] × R_target / R_source` (robust radii) when no initial
     transform is given; `lo` is about the smallest share of the target's radius the source may
     cover (0.2: the object is a fifth of the LiDAR's extent)."""
-    hypothesis_step: float = Field(default=1.3, gt=1)
+    hypothesis_step: float = Field(default=1.45, gt=1)
     """Ratio between successive scale hypotheses."""
     screen_voxel_fraction: float | None = Field(default=0.16, gt=0, lt=1)
     """First pass: every hypothesis at this coarser voxel fraction (fast); then only the
     `screen_keep` best, at their consensus scales, at `voxel_fraction`. Null: one pass."""
-    screen_keep: int = Field(default=3, gt=0)
+    screen_keep: int = Field(default=2, gt=0)
     """Hypotheses kept after the screening pass."""
     alternatives: int = Field(default=3, ge=0)
     """Report this many distinct runner-up alignments (the caller restarts the fine chain
@@ -147,11 +148,12 @@ class _FeatureRegistrator:
             tol = cfg.hint_scale_tolerance
             scales = scale_hypotheses(1.0, 1.0 / tol, tol, cfg.hypothesis_step)
         tried: list[dict[str, object]] = []
+        cache: dict[float, Features] = {}
         screened: list[tuple[float, Sim3]] = []
         if cfg.screen_voxel_fraction is not None and len(scales) > cfg.screen_keep:
             for k, s in enumerate(scales):
                 got = self._hypothesis(
-                    src0, target, c_s, c_t, r_s, s, cfg.screen_voxel_fraction, seed + k
+                    src0, target, c_s, c_t, r_s, s, cfg.screen_voxel_fraction, seed + k, cache
                 )
                 tried.append({"pass": "screen", **got[2]})
                 if got[0] is not None and got[1] is not None:
@@ -166,7 +168,7 @@ class _FeatureRegistrator:
         candidates: list[tuple[float, Sim3]] = []
         for k, s in enumerate(scales):
             fitness, T_c, record = self._hypothesis(
-                src0, target, c_s, c_t, r_s, s, cfg.voxel_fraction, seed + 1000 + k
+                src0, target, c_s, c_t, r_s, s, cfg.voxel_fraction, seed + 1000 + k, cache
             )
             tried.append({"pass": "final", **record})
             if fitness is None or T_c is None:
@@ -218,23 +220,37 @@ class _FeatureRegistrator:
         s: float,
         voxel_fraction: float,
         seed: int,
+        cache: dict[float, Features],
     ) -> tuple[float | None, Sim3 | None, dict[str, object]]:
         """Match features of the source scaled by ``s`` at a voxel of ``voxel_fraction × r_s × s``;
-        returns (fitness, T mapping the init-mapped source into the target, record)."""
+        returns (fitness, T mapping the init-mapped source into the target, record).
+
+        The source's features do not depend on ``s``: voxels, normal and feature radii all
+        scale with it, so the voxelised source is ``s ×`` the unscaled one and FPFH (angles)
+        is unchanged. They are computed once per ``voxel_fraction`` (kept in ``cache``).
+        """
         cfg = self.cfg
         voxel = voxel_fraction * r_s * s
         S_h = Sim3(s, np.eye(3), -s * c_s)  # centred, scaled source
-        src_h = subsample(voxel_downsample(S_h.apply(src0), voxel), cfg.max_points, seed)
-        n_t = int(cfg.target_points_ratio * cfg.max_points)
-        tgt_h = subsample(voxel_downsample(target - c_t, voxel), n_t, seed)
-        if len(src_h) < 10 or len(tgt_h) < 10:
-            return None, None, {"scale": s, "skipped": "too few points"}
         kw = {
             "normal_factor": cfg.normal_factor,
             "feature_factor": cfg.feature_factor,
             "max_nn": cfg.feature_neighbours,
         }
-        fs = fpfh_features(src_h, voxel, **kw)  # type: ignore[arg-type]
+        if voxel_fraction not in cache:
+            unit_voxel = voxel_fraction * r_s
+            unit = subsample(voxel_downsample(src0 - c_s, unit_voxel), cfg.max_points, seed)
+            cache[voxel_fraction] = (
+                fpfh_features(unit, unit_voxel, **kw)  # type: ignore[arg-type]
+                if len(unit) >= 10
+                else Features(None, None, unit_voxel, unit)
+            )
+        fs = cache[voxel_fraction].scaled(s)
+        src_h = fs.xyz
+        n_t = int(cfg.target_points_ratio * cfg.max_points)
+        tgt_h = subsample(voxel_downsample(target - c_t, voxel), n_t, seed)
+        if len(src_h) < 10 or len(tgt_h) < 10:
+            return None, None, {"scale": s, "skipped": "too few points"}
         ft = fpfh_features(tgt_h, voxel, **kw)  # type: ignore[arg-type]
         try:
             T_h = Sim3.from_matrix(self._match(fs, ft, voxel, seed))
@@ -262,7 +278,7 @@ class _FeatureRegistrator:
     def _fitness(src: F64, tgt: F64, T: Sim3, dist: float) -> float:
         from scipy.spatial import cKDTree
 
-        d, _ = cKDTree(tgt).query(T.apply(src), k=1, distance_upper_bound=dist)
+        d, _ = cKDTree(tgt).query(T.apply(src), k=1, distance_upper_bound=dist, workers=-1)
         return float(np.isfinite(d).mean())
 
 
