@@ -103,8 +103,25 @@ def _open_reader(
 _PASS_THROUGH = (KeyboardInterrupt, SystemExit, GeneratorExit, InputError, MemoryError)
 
 
+_FORKED = False
+
+
+def _mark_forked() -> None:
+    global _FORKED
+    _FORKED = True
+
+
+os.register_at_fork(after_in_child=_mark_forked)
+
+
 def _laz_backends() -> tuple[laspy.LazBackend, ...]:
-    return tuple(laspy.LazBackend.detect_available())
+    """Available LAZ backends, best first. In a forked worker the multi-threaded lazrs backend
+    is left out: its thread pool, once started in the parent, does not survive a fork and a
+    child that uses it waits forever (parallelism there comes from the workers)."""
+    backends = tuple(laspy.LazBackend.detect_available())
+    if _FORKED:
+        backends = tuple(b for b in backends if b is not laspy.LazBackend.LazrsParallel)
+    return backends
 
 
 def _crs_wkt(header: laspy.LasHeader) -> str | None:

@@ -224,3 +224,30 @@ def test_pdal_malformed_files(shared_data: Path, name: str, expect_error: bool) 
         assert name in str(err.value)
     else:
         assert len(read_las(path)) == las_info(path).point_count
+
+
+def test_forked_workers_read_laz_after_the_parent_did(tmp_path: Path) -> None:
+    """lazrs's multi-threaded reader starts a thread pool that does not survive a fork: a
+    worker forked after the parent read a LAZ file must not use it (it used to wait forever)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    path = tmp_path / "big.laz"
+    rng = np.random.default_rng(0)
+    write_las(path, Cloud(xyz=rng.uniform(0, 10, (300_000, 3))))
+    code = textwrap.dedent(
+        f"""
+        from fusion.io.las import read_las, iter_las_chunks
+        from fusion.parallel import LocalExecutor
+        read_las({str(path)!r})  # the parent decompresses (with lazrs's thread pool if any)
+        def count(i):
+            return sum(len(c) for c in iter_las_chunks({str(path)!r}, chunk_points=100_000))
+        print(list(LocalExecutor(2, 2, start_method="fork").map(count, range(2))))
+        """
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "[300000, 300000]" in proc.stdout
