@@ -88,6 +88,7 @@ def registry() -> dict[str, RegistratorEntry]:
     """The registry with the built-in types and the entry-point plug-ins loaded."""
     global _plugins_loaded
     import fusion.registration.classical  # noqa: F401  registers the built-in types
+    import fusion.registration.learned as _learned  # noqa: F401  deepgmr, rpmnet; no torch
 
     if not _plugins_loaded:
         _plugins_loaded = True

@@ -11,10 +11,18 @@ from fusion.registration import build_registrator, known_names, registry
 # Fine registrators start from a perturbed truth; rigid ones keep the scale they are given.
 SCALE_FREE = {"icp_point_to_point", "cpd", "cpd_probreg"}
 COARSE = {"ransac_fpfh", "fgr_fpfh"}
+# Learned types (committed small models) run with their classical refinement: deepgmr from the
+# identity like a coarse step, rpmnet from the perturbed truth like a fine one; with ICP after
+# the network the fine tolerances apply. deepgmr sees 1024 points (trained on 384): its
+# mixtures from 384 random points of this pair land outside ICP's reach for some subsets.
+LEARNED_COARSE = {"deepgmr"}
+_REFINE = {"refine": {"type": "icp_point_to_point", "with_scale": True}}
 OPTIONS = {
     "icp_point_to_plane": {"with_scale": True},
     "cpd_probreg": {"max_points": 1500, "max_iterations": 40},
     "cpd": {},
+    "deepgmr": {"points": 1024, **_REFINE},
+    "rpmnet": _REFINE,
 }
 RESOLUTION = 0.03  # m: the golden target's spacing is about 2 cm
 
@@ -29,15 +37,19 @@ def test_every_builtin_is_registered() -> None:
         "small_gicp",
         "cpd",
         "cpd_probreg",
+        "deepgmr",
+        "rpmnet",
     } <= set(known_names())
 
 
 def _start(name: str):  # type: ignore[no-untyped-def]
     from fusion.types import Sim3
 
-    if name in COARSE:
+    if name in COARSE or name in LEARNED_COARSE:
         return Sim3.identity()
-    scale = 1.03 if name in SCALE_FREE or OPTIONS.get(name, {}).get("with_scale") else 1.0
+    opts = OPTIONS.get(name, {})
+    with_scale = opts.get("with_scale") or opts.get("refine", {}).get("with_scale")
+    scale = 1.03 if name in SCALE_FREE or with_scale else 1.0
     return perturbed(T_TRUE, deg=4.0, scale=scale, shift=0.05)
 
 

@@ -1,0 +1,30 @@
+# Training of the RPM-Net-style registrator (scripts/train_learned.py --model rpmnet).
+# Defaults fit a 2-core CPU in 14 minutes; every key is documented in
+# fusion/registration/learned/train_config.py (unknown keys are errors).
+model: rpmnet
+seed: 0
+batch_size: 8
+learning_rate: 0.001
+time_budget_s: 840
+max_steps: 100000
+threads: 2
+val_pairs: 48
+val_seed: 10001
+val_every: 50
+device: cpu
+out_dir: runs/train/rpmnet
+hparams:
+  neighbours: 16
+  width: 64
+  points: 512
+  train_iterations: 2
+  iterations: 5
+  sinkhorn_iterations: 5
+data:
+  min_overlap: 0.6
+  target_crop: 0.9
+  max_rotation_deg: 45.0      # RPM-Net's regime: a fine / moderate-rotation registrator
+  max_noise: 0.01
+  density_ratio: 3.0
+  floor_probability: 0.6
+  scene_probability: 0.35

@@ -1,0 +1,80 @@
+"""Torch-free helpers of the learned registrators: normalisation, default weights, fitness.
+
+The networks see both clouds centred on their centroid and scaled to unit robust radius; the
+transform they return (normalised source → normalised target) is folded back into the
+similarity between the original frames here.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.errors import InputError
+from fusion.registration.preprocess import robust_radius
+from fusion.types import F64, Sim3
+
+F32 = NDArray[np.float32]
+
+MODELS_DIR = Path(__file__).resolve().parents[3] / "data_samples" / "models"
+"""Where the committed models live: ``<repo>/data_samples/models`` (found from this file)."""
+
+
+def default_weights(model: str) -> Path:
+    """The committed checkpoint of ``model`` (``deepgmr`` or ``rpmnet``): an absolute path."""
+    return MODELS_DIR / f"{model}.pt"
+
+
+def resolve_weights(weights: str | None, model: str) -> Path:
+    """The checkpoint file to load: ``weights`` (relative paths are tried against the working
+    directory, then the repository root) or the committed default.
+
+    Raises:
+        InputError: the file does not exist (names the paths tried).
+    """
+    if weights is None:
+        path = default_weights(model)
+        if not path.is_file():
+            raise InputError(
+                path,
+                "the committed model is missing",
+                expected=f"{model}.pt from the repository's data_samples/models "
+                "(or set `weights:` to a checkpoint from scripts/train_learned.py)",
+            )
+        return path
+    p = Path(weights).expanduser()
+    candidates = [p] if p.is_absolute() else [Path.cwd() / p, MODELS_DIR.parents[1] / p]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise InputError(
+        p,
+        "checkpoint not found"
+        + (f" (tried {', '.join(map(str, candidates))})" if len(candidates) > 1 else ""),
+        expected=f"a {model} checkpoint saved by scripts/train_learned.py",
+    )
+
+
+def normalise(xyz: F64) -> tuple[F32, Sim3]:
+    """Centre (N, 3) points on their centroid and scale them to unit robust radius.
+
+    Returns:
+        The (N, 3) float32 normalised points and ``T_norm_orig`` mapping the input frame onto
+        the normalised one (so ``T_norm_orig.inverse()`` maps network output back).
+    """
+    c = xyz.mean(axis=0)
+    r = robust_radius(xyz, c)
+    T = Sim3(1.0 / r, np.eye(3), -c / r)
+    return T.apply(xyz).astype(np.float32), T
+
+
+def pick_points(xyz: F64, n: int, rng: np.random.Generator) -> F64:
+    """Exactly ``n`` of the (N, 3) points: a random subset, with repeats when N < n."""
+    return xyz[rng.choice(len(xyz), n, replace=len(xyz) < n)]
+
+
+def fold_back(T_net: Sim3, T_norm_source: Sim3, T_norm_target: Sim3) -> Sim3:
+    """``T_target_source`` from the network's normalised-frame similarity ``T_net``."""
+    return T_norm_target.inverse() @ T_net @ T_norm_source

@@ -1,0 +1,85 @@
+"""Config models of the learned registrators and their registration (imports no torch).
+
+``deepgmr`` and ``rpmnet`` are registered here with factories that import torch only when a
+registrator is built: validating a config needs no torch, building one without it raises
+:class:`~fusion.errors.MissingDependency` naming the ``learned`` extra.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field, SerializeAsAny, field_validator
+
+from fusion.registration.base import (
+    Registrator,
+    RegistratorConfig,
+    register_registrator,
+    validate_sections,
+)
+
+
+def _refine_validator(value: Any, handler: Any) -> Any:
+    return validate_sections(value, handler, many=False)
+
+
+class _LearnedConfig(RegistratorConfig):
+    weights: str | None = None
+    """Checkpoint (a file from `scripts/train_learned.py`); null: the committed model in
+    `data_samples/models/<type>.pt`. Relative paths: the working directory, then the repo."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where the network runs; `auto`: CUDA when available, else the CPU."""
+    points: int | None = Field(default=None, gt=16)
+    """Points per cloud the network sees (random subset); null: the model's training count."""
+    refine: SerializeAsAny[RegistratorConfig] | None = None
+    """A classical step run after the network from its result, e.g. `{type:
+    icp_point_to_point, with_scale: true}`; null: none (in a registration the fine chain
+    refines anyway)."""
+    resolution: float | None = Field(default=None, gt=0)
+    """Resolution (target units) handed to `refine` and used for the reported fitness; null:
+    1.5 × the target's median point spacing (coarse steps get no resolution from the caller)."""
+    inlier_distance: float = Field(default=2.0, gt=0)
+    """Distance of the reported fitness and RMSE, in resolutions."""
+
+    _v_refine = field_validator("refine", mode="wrap")(
+        classmethod(lambda cls, v, h: _refine_validator(v, h))
+    )
+
+
+class DeepGmrConfig(_LearnedConfig):
+    """DeepGMR-style: rotation-invariant point features → soft assignment to J Gaussian
+    components → closed-form mixtures of both clouds → weighted Procrustes (with scale)."""
+
+    type: Literal["deepgmr"] = "deepgmr"
+    """`deepgmr`."""
+    network_scale: bool = False
+    """Also take the residual scale from the mixtures' weighted Procrustes; false (default):
+    the scale is the ratio of the two clouds' robust radii (the normalisation) alone (with
+    the committed model both give the same scale within 0.1 %; partial overlap biases both)."""
+
+
+class RpmNetConfig(_LearnedConfig):
+    """RPM-Net-style: hybrid xyz + PPF features, annealed Sinkhorn soft correspondences with
+    learned β, α, weighted SVD (with scale), iterated."""
+
+    type: Literal["rpmnet"] = "rpmnet"
+    """`rpmnet`."""
+    iterations: int | None = Field(default=None, gt=0)
+    """Correspondence / SVD iterations; null: the model's inference default."""
+
+
+def _build(cfg: _LearnedConfig) -> Registrator:
+    from fusion.optional import optional_import
+
+    optional_import("torch", "learned", f"the {cfg.type} registrator")
+    from fusion.registration.learned.registrator import LearnedRegistrator
+
+    return LearnedRegistrator(cfg)
+
+
+register_registrator(
+    "deepgmr", DeepGmrConfig, _build, "coarse (any rotation): DeepGMR-style learned GMM (torch)"
+)
+register_registrator(
+    "rpmnet", RpmNetConfig, _build, "coarse/fine: RPM-Net-style learned soft matching (torch)"
+)

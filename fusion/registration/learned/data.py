@@ -1,0 +1,197 @@
+"""Training and benchmark pairs generated on the fly from the synthetic generator's objects
+(bench, statue, crate of :mod:`fusion.synth.meshes`, random sizes) and small procedural scenes
+(boxes, ellipsoids and cylinders on a floor patch): surface samples of the same meshes drawn
+independently for source and target, then partial cropping, density change, noise and a
+random similarity. Numpy only (no torch)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import Field
+
+from fusion.config import StrictModel
+from fusion.geometry import random_rotation, rotation_from_quaternion
+from fusion.registration.learned.common import normalise, pick_points
+from fusion.synth.meshes import _SHAPES, box_mesh, cylinder_mesh, ellipsoid_mesh
+from fusion.types import F64, Sim3
+
+Mesh = tuple[np.ndarray, np.ndarray]
+
+
+class PairSpec(StrictModel):
+    """How training / validation / benchmark pairs are made."""
+
+    min_overlap: float = Field(default=0.6, gt=0, le=1)
+    """The source keeps a share U(min_overlap, 1) of the object (cut by a random plane)."""
+    target_crop: float = Field(default=0.9, gt=0, le=1)
+    """The target keeps a share U(target_crop, 1) (cut by another plane)."""
+    max_rotation_deg: float = Field(default=180.0, gt=0, le=180)
+    """Random rotation angle up to this (uniform axis); 180: any rotation."""
+    max_noise: float = Field(default=0.01, ge=0)
+    """Gaussian noise sigma up to this share of the object's size, per cloud."""
+    density_ratio: float = Field(default=3.0, ge=1)
+    """Source / target point counts differ by up to this factor either way."""
+    sample_points: tuple[int, int] = (1500, 4000)
+    """Range of the target's surface sample count before density change."""
+    floor_probability: float = Field(default=0.6, ge=0, le=1)
+    """Chance that the object stands on a floor patch (both clouds see it)."""
+    scene_probability: float = Field(default=0.35, ge=0, le=1)
+    """Chance of a procedural scene (3-5 primitives on a floor) instead of one object."""
+    translation: float = Field(default=5.0, ge=0)
+    """Translation range of the random similarity, in object sizes."""
+    scale_range: tuple[float, float] = (0.2, 5.0)
+    """Log-uniform range of the random scale."""
+
+
+@dataclass
+class Pair:
+    """source (N, 3) in its own frame, target (M, 3), truth ``T_target_source``, object size
+    (target units: the target's bounding-box diagonal)."""
+
+    source: F64
+    target: F64
+    T_target_source: Sim3
+    object_size: float
+
+
+def _merge(meshes: list[Mesh]) -> Mesh:
+    vs, ts, off = [], [], 0
+    for v, t in meshes:
+        vs.append(v)
+        ts.append(t + off)
+        off += len(v)
+    return np.concatenate(vs), np.concatenate(ts)
+
+
+def _floor(lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator) -> Mesh:
+    half = 0.5 * (hi[:2] - lo[:2]) * rng.uniform(1.3, 2.2) + 0.2
+    c = 0.5 * (lo[:2] + hi[:2]) + rng.uniform(-0.2, 0.2, 2) * half
+    v = np.array(
+        [
+            [c[0] - half[0], c[1] - half[1], 0.0],
+            [c[0] + half[0], c[1] - half[1], 0.0],
+            [c[0] + half[0], c[1] + half[1], 0.0],
+            [c[0] - half[0], c[1] + half[1], 0.0],
+        ]
+    )
+    return v, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32)
+
+
+def _object(rng: np.random.Generator) -> Mesh:
+    kind = rng.choice(["bench", "statue", "box"])
+    size = {
+        "bench": (rng.uniform(1.0, 2.2), rng.uniform(0.35, 0.6), rng.uniform(0.4, 0.55)),
+        "statue": (rng.uniform(0.5, 1.0), rng.uniform(0.4, 0.8), rng.uniform(1.2, 2.2)),
+        "box": tuple(rng.uniform(0.3, 1.2, 3)),
+    }[str(kind)]
+    meshes = [m for _, _, ms in _SHAPES[str(kind)](np.asarray(size)) for m in ms]
+    return _merge(meshes)
+
+
+def _scene(rng: np.random.Generator) -> Mesh:
+    meshes: list[Mesh] = []
+    for _ in range(int(rng.integers(3, 6))):
+        x, y = rng.uniform(-1.2, 1.2, 2)
+        kind = rng.integers(3)
+        if kind == 0:
+            h = rng.uniform(0.1, 0.9, 3)
+            meshes.append(box_mesh((x - h[0], y - h[1], 0.0), (x + h[0], y + h[1], 2 * h[2])))
+        elif kind == 1:
+            a = rng.uniform(0.1, 0.5, 3)
+            meshes.append(ellipsoid_mesh((x, y, a[2]), tuple(a)))
+        else:
+            meshes.append(cylinder_mesh((x, y, 0.0), rng.uniform(0.05, 0.3), rng.uniform(0.3, 1.8)))
+    return _merge(meshes)
+
+
+def random_mesh(rng: np.random.Generator, spec: PairSpec) -> Mesh:
+    """An object or a small scene (metres, z up, standing on z = 0), maybe with a floor."""
+    v, t = _scene(rng) if rng.random() < spec.scene_probability else _object(rng)
+    yaw = rng.uniform(0, 2 * np.pi)
+    c, s = np.cos(yaw), np.sin(yaw)
+    v = v @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+    keep = v[t][:, :, 2].max(axis=1) > 1e-6  # faces lying on z = 0 are never seen
+    t = t[keep]
+    if rng.random() < spec.floor_probability:
+        v, t = _merge([(v, t), _floor(v.min(0), v.max(0), rng)])
+    return v, t
+
+
+def sample_surface(mesh: Mesh, n: int, rng: np.random.Generator) -> F64:
+    """``n`` points uniformly on the triangles of ``mesh`` (area-weighted)."""
+    v, t = mesh
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    tri = rng.choice(len(t), n, p=area / area.sum())
+    u, w = rng.random((2, n))
+    flip = u + w > 1
+    u[flip], w[flip] = 1 - u[flip], 1 - w[flip]
+    return a[tri] + u[:, None] * (b[tri] - a[tri]) + w[:, None] * (c[tri] - a[tri])
+
+
+def _crop(xyz: F64, keep: float, rng: np.random.Generator) -> F64:
+    if keep >= 1:
+        return xyz
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)
+    d = (xyz - xyz.mean(0)) @ u
+    return xyz[d <= np.quantile(d, keep)]
+
+
+def _rotation(rng: np.random.Generator, max_deg: float) -> np.ndarray:
+    if max_deg >= 180:
+        return random_rotation(rng)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    half = np.radians(rng.uniform(0, max_deg)) / 2
+    return rotation_from_quaternion((np.cos(half), *(np.sin(half) * axis)))
+
+
+def make_pair(rng: np.random.Generator, spec: PairSpec) -> Pair:
+    """One pair: source = cropped, resampled, noisy copy of the mesh in a random similarity
+    frame; target = an independent sample of the same mesh, lightly cropped, metric."""
+    mesh = random_mesh(rng, spec)
+    n_t = int(rng.integers(*spec.sample_points))
+    ratio = np.exp(rng.uniform(-np.log(spec.density_ratio), np.log(spec.density_ratio)))
+    n_s = max(200, int(n_t * ratio))
+    tgt = _crop(sample_surface(mesh, n_t, rng), rng.uniform(spec.target_crop, 1.0), rng)
+    src = _crop(sample_surface(mesh, n_s, rng), rng.uniform(spec.min_overlap, 1.0), rng)
+    size = float(np.linalg.norm(tgt.max(0) - tgt.min(0)))
+    tgt = tgt + rng.normal(0, rng.uniform(0, spec.max_noise) * size, tgt.shape)
+    src = src + rng.normal(0, rng.uniform(0, spec.max_noise) * size, src.shape)
+    scale = np.exp(rng.uniform(*np.log(spec.scale_range)))
+    c = tgt.mean(0)
+    R = _rotation(rng, spec.max_rotation_deg)
+    t = rng.uniform(-1, 1, 3) * spec.translation * size
+    # T_source_target: rotate about the target centroid, then scale and shift.
+    T_st = Sim3(1.0 / scale, np.eye(3), t) @ Sim3(1.0, R, c - R @ c)
+    return Pair(T_st.apply(src), tgt, T_st.inverse(), size)
+
+
+def network_batch(
+    pairs: list[Pair], points: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Network inputs of ``pairs`` as at inference (random ``points`` per cloud, normalised):
+    source (B, P, 3) and target (B, P, 3) float32, and the normalised truth scale (B,),
+    R (B, 3, 3), t (B, 3)."""
+    xs, xt, ss, Rs, ts = [], [], [], [], []
+    for p in pairs:
+        a, T_s = normalise(pick_points(p.source, points, rng))
+        b, T_t = normalise(pick_points(p.target, points, rng))
+        T = T_t @ p.T_target_source @ T_s.inverse()
+        xs.append(a)
+        xt.append(b)
+        ss.append(T.scale)
+        Rs.append(T.R)
+        ts.append(T.t)
+    f = np.float32
+    return (np.stack(xs), np.stack(xt), np.asarray(ss, f), np.asarray(Rs, f), np.asarray(ts, f))
+
+
+def held_out_pairs(n: int, spec: PairSpec, seed: int) -> list[Pair]:
+    """``n`` pairs of a fixed seed (validation and benchmark sets use seeds training never
+    draws: training streams use ``seed`` of the training config, these their own)."""
+    rng = np.random.default_rng([seed, 7919])
+    return [make_pair(rng, spec) for _ in range(n)]

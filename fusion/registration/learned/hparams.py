@@ -1,0 +1,52 @@
+"""Hyper-parameters of the learned models (pydantic, no torch): stored in every checkpoint and
+validated when one is loaded, so a checkpoint of another model or shape is refused clearly."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from fusion.config import StrictModel
+
+
+class DeepGmrHParams(StrictModel):
+    """Shape of the DeepGMR-style network."""
+
+    model: Literal["deepgmr"] = "deepgmr"
+    """`deepgmr`."""
+    components: int = Field(default=16, gt=1)
+    """Gaussian components J each cloud's points are softly assigned to."""
+    neighbours: int = Field(default=16, gt=2)
+    """k of the k-nearest-neighbour rotation-invariant features."""
+    width: int = Field(default=64, gt=3)
+    """Channel width of the point MLPs."""
+    points: int = Field(default=512, gt=16)
+    """Points per cloud the network is trained on (and, by default, run on)."""
+
+
+class RpmNetHParams(StrictModel):
+    """Shape of the RPM-Net-style network."""
+
+    model: Literal["rpmnet"] = "rpmnet"
+    """`rpmnet`."""
+    neighbours: int = Field(default=16, gt=2)
+    """k of the neighbourhoods (normals and PPF-style features)."""
+    width: int = Field(default=64, gt=3)
+    """Feature width."""
+    points: int = Field(default=512, gt=16)
+    """Points per cloud the network is trained on (and, by default, run on)."""
+    train_iterations: int = Field(default=2, gt=0)
+    """Correspondence / SVD iterations in training."""
+    iterations: int = Field(default=5, gt=0)
+    """Iterations at inference (the registrator's default)."""
+    sinkhorn_iterations: int = Field(default=5, gt=0)
+    """Row / column normalisations of the annealed Sinkhorn step."""
+
+
+HParams = DeepGmrHParams | RpmNetHParams
+HPARAMS: dict[str, type[DeepGmrHParams] | type[RpmNetHParams]] = {
+    "deepgmr": DeepGmrHParams,
+    "rpmnet": RpmNetHParams,
+}
+"""Hyper-parameter model of each model name."""

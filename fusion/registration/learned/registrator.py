@@ -1,0 +1,126 @@
+"""The learned registrator (torch): normalise → network → fold back → optional classical
+refinement. Imported only when a ``deepgmr`` or ``rpmnet`` registrator is built."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from fusion.errors import ConfigError
+from fusion.registration.base import build_registrator
+from fusion.registration.learned.checkpoint import load_model
+from fusion.registration.learned.common import fold_back, normalise, pick_points, resolve_weights
+from fusion.registration.learned.config import DeepGmrConfig, RpmNetConfig, _LearnedConfig
+from fusion.registration.preprocess import check_points, fitness_rmse, median_spacing
+from fusion.types import F64, RegistrationResult, Sim3
+
+log = logging.getLogger(__name__)
+
+
+def select_device(device: str) -> torch.device:
+    """``auto``: CUDA when available, else the CPU; ``cuda`` without CUDA is a ConfigError."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("CUDA is not available (use device: auto or cpu)", key="device")
+    return torch.device(device)
+
+
+def to_sim3(s: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> Sim3:
+    """The first batch element of scale (B,), R (B, 3, 3), t (B, 3) as a float64 Sim3."""
+    R64 = R[0].detach().cpu().double().numpy()
+    u, _, vt = np.linalg.svd(R64)  # re-orthonormalise the float32 rotation
+    R64 = u @ np.diag([1.0, 1.0, float(np.linalg.det(u @ vt))]) @ vt
+    return Sim3(float(s[0]), R64, t[0].detach().cpu().double().numpy())
+
+
+class LearnedRegistrator:
+    """A ``deepgmr`` or ``rpmnet`` registrator with its weights loaded (on ``cfg.device``)."""
+
+    def __init__(self, cfg: _LearnedConfig) -> None:
+        self.cfg = cfg
+        self.weights = resolve_weights(cfg.weights, cfg.type)
+        self.device = select_device(cfg.device)
+        model, data = load_model(self.weights, cfg.type)
+        self.model = model.to(self.device)
+        self.hparams: dict[str, Any] = dict(data["hparams"])
+        self.points = cfg.points or int(self.hparams["points"])
+        self.refine = build_registrator(cfg.refine) if cfg.refine is not None else None
+
+    def estimate(self, xs: np.ndarray, xt: np.ndarray) -> tuple[Sim3, dict[str, Any]]:
+        """The network's similarity normalised source (N, 3) → normalised target (M, 3)."""
+        a = torch.as_tensor(xs, dtype=torch.float32, device=self.device)[None]
+        b = torch.as_tensor(xt, dtype=torch.float32, device=self.device)[None]
+        with torch.no_grad():
+            if isinstance(self.cfg, RpmNetConfig):
+                n_it = self.cfg.iterations or int(self.hparams["iterations"])
+                outs = self.model(a, b, n_it)
+                o = outs[-1]
+                diag = {
+                    "beta": [float(x["beta"][0]) for x in outs],
+                    "alpha": [float(x["alpha"][0]) for x in outs],
+                    "matched_mass": float(o["perm"][0].sum() / len(xs)),
+                }
+                return to_sim3(o["s"], o["R"], o["t"]), diag
+            assert isinstance(self.cfg, DeepGmrConfig)
+            out = self.model(a, b, with_scale=self.cfg.network_scale)
+            return to_sim3(out["s"], out["R"], out["t"]), {
+                "component_weights": out["w"][0].cpu().numpy().round(4).tolist()
+            }
+
+    def register(
+        self,
+        source: F64,
+        target: F64,
+        T_target_source_init: Sim3,
+        *,
+        resolution: float = 1.0,
+        seed: int = 0,
+    ) -> RegistrationResult:
+        """Register (N, 3) source onto (M, 3) target from ``T_target_source_init`` (applied to
+        the source first); the network runs on ``points`` random points of each cloud.
+        ``resolution`` is not used (see the ``resolution`` option)."""
+        t0 = time.perf_counter()
+        source = check_points(source, "source")
+        target = check_points(target, "target")
+        rng = np.random.default_rng(seed)
+        moved = T_target_source_init.apply(source)
+        xs, T_ns = normalise(pick_points(moved, self.points, rng))
+        xt, T_nt = normalise(pick_points(target, self.points, rng))
+        t_net = time.perf_counter()
+        T_net, diag = self.estimate(xs, xt)
+        net_s = time.perf_counter() - t_net
+        T = fold_back(T_net, T_ns, T_nt) @ T_target_source_init
+        res = self.cfg.resolution or 1.5 * median_spacing(target, seed=seed)
+        iterations = len(diag.get("beta", [])) or 1
+        converged = True
+        diagnostics: dict[str, Any] = {
+            "network_s": net_s,
+            "weights": str(self.weights),
+            "device": str(self.device),
+            "resolution": res,
+            "network_scale": T.scale,
+            **diag,
+        }
+        if self.refine is not None:
+            r = self.refine.register(source, target, T, resolution=res, seed=seed)
+            diagnostics["network_matrix"] = T.matrix.tolist()
+            diagnostics["refine"] = {"iterations": r.iterations, "converged": r.converged}
+            T, converged, iterations = r.T_target_source, r.converged, iterations + r.iterations
+        fitness, rmse = fitness_rmse(
+            T.apply(source), cKDTree(target), self.cfg.inlier_distance * res
+        )
+        return RegistrationResult(
+            T_target_source=T,
+            converged=converged,
+            iterations=iterations,
+            fitness=fitness,
+            inlier_rmse=rmse,
+            runtime_s=time.perf_counter() - t0,
+            diagnostics=diagnostics,
+        )

@@ -1,0 +1,141 @@
+"""Benchmark of the learned registrators against FPFH + RANSAC and ICP on held-out pairs.
+
+    .venv/bin/python scripts/bench_learned.py --pairs 30
+
+Pairs: synthetic objects and small scenes (fusion.registration.learned.data, seed 20000: a
+stream neither training nor validation draws; 3000-6000 target points), any rotation,
+partial overlap (source keeps 60-100 %), noise up to 1 % of the object size, density ratio up
+to 3, scale 0.2-5. Each method chain runs on the same pairs from the identity (icp:
+point-to-point with scale; icp_plane: point-to-plane with scale; resolution 1.5 × the
+target's median spacing). Errors: rotation (deg), translation at the source centroid (share
+of the object's size), scale (share); success: rot < 1°, trans < 1 %, scale < 1 %.
+Writes bench_out/bench_learned.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _bench_common import REPO, print_table, write_json
+from _register_pairs import errors
+
+ICP = {"type": "icp_point_to_point", "with_scale": True}
+PLANE = {"type": "icp_point_to_plane", "with_scale": True}
+METHODS: dict[str, list[dict[str, Any]]] = {
+    "deepgmr": [{"type": "deepgmr"}],
+    "rpmnet": [{"type": "rpmnet"}],
+    "ransac_fpfh": [{"type": "ransac_fpfh"}],
+    "icp (identity)": [ICP],
+    "deepgmr + icp": [{"type": "deepgmr"}, ICP],
+    "rpmnet + icp": [{"type": "rpmnet"}, ICP],
+    "deepgmr + icp_plane": [{"type": "deepgmr"}, PLANE],
+    "rpmnet + icp_plane": [{"type": "rpmnet"}, PLANE],
+    "ransac_fpfh + icp_plane": [{"type": "ransac_fpfh"}, PLANE],
+    "deepgmr + rpmnet + icp_plane": [{"type": "deepgmr"}, {"type": "rpmnet"}, PLANE],
+}
+"""Each method is a chain: the first step from the identity, each next from the previous."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run every method on the pairs; print the table; write the JSON."""
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--pairs", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=20000)
+    ap.add_argument("--methods", nargs="*", default=list(METHODS))
+    ap.add_argument("--out", type=Path, default=REPO / "bench_out" / "bench_learned.json")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from fusion.errors import FusionError
+    from fusion.registration import build_registrator
+    from fusion.registration.learned.data import PairSpec, held_out_pairs
+    from fusion.registration.preprocess import median_spacing
+    from fusion.types import Sim3
+
+    torch.set_num_threads(2)
+    pairs = held_out_pairs(args.pairs, PairSpec(sample_points=(3000, 6000)), args.seed)
+    rows, per_pair = [], {}
+    for name in args.methods:
+        chain = [build_registrator(c) for c in METHODS[name]]
+        recs = []
+        for i, p in enumerate(pairs):
+            res_m = 1.5 * median_spacing(p.target)
+            t0 = time.perf_counter()
+            try:
+                T, net = Sim3.identity(), 0.0
+                for reg in chain:
+                    r = reg.register(p.source, p.target, T, resolution=res_m, seed=i)
+                    T = r.T_target_source
+                    net += float(r.diagnostics.get("network_s", 0.0))
+            except FusionError as exc:
+                T, net = None, None
+                print(f"{name} pair {i}: {exc}", file=sys.stderr)
+            dt = time.perf_counter() - t0
+            e = (
+                errors(T, p.T_target_source, p.source, p.object_size)
+                if T is not None
+                else {"rot_deg": 180.0, "trans_rel": 1.0, "scale_rel": 1.0}
+            )
+            ok = e["rot_deg"] < 1.0 and e["trans_rel"] < 0.01 and e["scale_rel"] < 0.01
+            recs.append({**e, "success": ok, "time_s": dt, "network_s": net})
+            print(
+                f"{name:16s} pair {i:2d}: rot {e['rot_deg']:7.2f}° trans "
+                f"{100 * e['trans_rel']:6.2f} % scale {100 * e['scale_rel']:6.2f} % "
+                f"{dt:6.2f} s",
+                file=sys.stderr,
+            )
+        per_pair[name] = recs
+        rot = np.array([r["rot_deg"] for r in recs])
+        nets = [r["network_s"] for r in recs if r["network_s"]]
+        rows.append(
+            {
+                "method": name,
+                "success": float(np.mean([r["success"] for r in recs])),
+                "rot_lt5": float(np.mean(rot < 5.0)),
+                "rot_median_deg": float(np.median(rot)),
+                "trans_median_pct": 100 * float(np.median([r["trans_rel"] for r in recs])),
+                "scale_median_pct": 100 * float(np.median([r["scale_rel"] for r in recs])),
+                "time_mean_s": float(np.mean([r["time_s"] for r in recs])),
+                "network_mean_s": float(np.mean(nets)) if nets else None,
+            }
+        )
+    print(
+        f"\n{args.pairs} held-out pairs (seed {args.seed}); success: rot < 1°, trans < 1 % "
+        "of object size, scale < 1 %\n"
+    )
+    print_table(
+        rows,
+        [
+            ("method", "method", "s"),
+            ("success", "success", ".0%"),
+            ("rot_lt5", "rot<5°", ".0%"),
+            ("rot_median_deg", "rot med (°)", ".2f"),
+            ("trans_median_pct", "trans med (%)", ".2f"),
+            ("scale_median_pct", "scale med (%)", ".2f"),
+            ("time_mean_s", "time/pair (s)", ".3f"),
+            ("network_mean_s", "network (s)", ".3f"),
+        ],
+    )
+    write_json(
+        args.out,
+        {
+            "pairs": args.pairs,
+            "seed": args.seed,
+            "summary": rows,
+            "per_pair": per_pair,
+            "torch_threads": torch.get_num_threads(),
+        },
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
