@@ -44,6 +44,17 @@ stages:
       # Where the statue stands in the axis-aligned scan (a user picks this in a viewer): the
       # statue is a small part of the whole building, and the search is surer near it.
       roi: {centre: [500001.38, 5399999.35, 100.9], radius: 3.0}
+  clip:
+    type: clip                 # keep the LiDAR inside the registered photo cloud's convex hull
+    inputs: {cloud: align.lidar, reference: register.registered}
+    method: {type: convex_hull}
+  fuse:
+    type: fuse                 # weighted voxel fusion; photo colour carried onto LiDAR points
+    inputs: {lidar: clip.clipped, photo: clip.reference_clipped}
+    voxel_size_m: 0.01
+    coarse_factor: 2
+    photo_weight: 0.5
+    colour: {method: nearest}
   metrics:
     type: metrics              # kNN, covariance features, object sizes against the truth
     inputs: {cloud: align.lidar, truth: scene.truth}

@@ -325,6 +325,8 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
         options,
         reference=Path(args.reference) if args.reference else None,
         truth=Path(args.truth) if args.truth else None,
+        registration=Path(args.registration) if args.registration else None,
+        alignment=Path(args.alignment) if args.alignment else None,
     )
     knn = result["knn"]
     _out(f"{args.cloud}: {result['points']:,} points ({result['evaluated_points']:,} evaluated)")
@@ -345,6 +347,13 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
             for r in obj["sizes"]
         )
         _out(f"  {obj['name']}: {dims}")
+    if "registration" in result:
+        r = result["registration"]
+        _out(
+            f"  registration vs truth ({r['frame']} frame): rotation {r['rotation_deg']:.4f}°, "
+            f"translation {r['translation']:.4g} ({100 * r['translation_rel']:.3f} % of the "
+            f"object), scale {100 * r['scale_rel']:.4f} %"
+        )
     if args.out:
         _out(f"wrote {write_json_atomic(Path(args.out), result)}")
     return 0
@@ -413,6 +422,86 @@ def _cmd_register(args: argparse.Namespace) -> int:
     )
     for name, path in paths.items():
         _out(f"  {name}: {path}")
+    return 0
+
+
+def _cmd_clip(args: argparse.Namespace) -> int:
+    from fusion.clip import ClipInputs, build_region, clip_file, load_cameras, read_whole
+    from fusion.clip.frames import load_transform
+    from fusion.clip.run import check_overlap, las_bounds
+    from fusion.parallel import LocalExecutor
+
+    if not args.hull_of and not args.cameras:
+        raise ConfigError("clip needs --hull-of OTHER or --cameras cameras.json")
+    default = "convex_hull" if args.hull_of else "camera_hull"
+    method: dict[str, Any] = {"type": args.type or default}
+    if args.margin is not None:
+        method["margin_m"] = args.margin
+    reference = None
+    if args.hull_of:
+        reference = read_whole(args.hull_of)
+        if args.map_reference:
+            if not args.registration:
+                raise ConfigError("--map-reference needs --registration")
+            reference = reference.transformed(load_transform(args.registration))
+        check_overlap(
+            las_bounds(args.cloud),
+            (reference.xyz.min(axis=0), reference.xyz.max(axis=0)),
+            args.cloud,
+            args.hull_of,
+            slack=0.0,
+        )
+    cams = load_cameras(args.cameras, args.registration) if args.cameras else None
+    region = build_region(
+        method,
+        ClipInputs(
+            reference=None if reference is None else reference.xyz,
+            cameras=cams.views if cams else None,
+            reference_name=args.hull_of,
+            cameras_name=args.cameras,
+        ),
+    )
+    with LocalExecutor(max(0, args.workers)) as ex:
+        counts = clip_file(
+            args.cloud, args.out, region, executor=ex, chunk_points=args.chunk_points
+        )
+    _out(
+        f"{args.cloud}: kept {counts.kept:,} of {counts.points:,} points, removed "
+        f"{counts.removed:,} ({method['type']}) → {args.out}"
+    )
+    return 0
+
+
+def _cmd_fuse(args: argparse.Namespace) -> int:
+    from fusion.clip import load_cameras
+    from fusion.fuse import Source, colour_voxels, fuse_files, write_fused
+    from fusion.parallel import LocalExecutor
+
+    weights = args.weights or [1.0] * len(args.clouds)
+    if len(weights) != len(args.clouds):
+        raise ConfigError(f"--weights needs {len(args.clouds)} values, got {len(weights)}")
+    n = len(args.clouds)
+    names = ["lidar", "photo"] if n == 2 else [f"s{i}" for i in range(n)]
+    sources = [Source(Path(c), m, w) for c, m, w in zip(args.clouds, names, weights, strict=True)]
+    with LocalExecutor(max(0, args.workers)) as ex:
+        result = fuse_files(
+            sources,
+            args.voxel_size,
+            coarse_factor=args.coarse_factor,
+            dense_min_points=args.dense_min_points,
+            executor=ex,
+            chunk_points=args.chunk_points,
+        )
+    views = images = None
+    if args.cameras:
+        cams = load_cameras(args.cameras, args.registration, args.photos)
+        views, images = cams.views, cams.images
+    colour_source = colour_voxels(result.voxels, args.colour, views=views, images=images)
+    out = write_fused(args.out, result.voxels, names, colour_source=colour_source, crs=result.crs)
+    _out(
+        f"fused {sum(result.points_in):,} points of {n} clouds into "
+        f"{len(result.voxels):,} voxels of {args.voxel_size} m → {out}"
+    )
     return 0
 
 
@@ -659,6 +748,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("cloud", help="the cloud to evaluate (LAS/LAZ streamed)")
     p.add_argument("--reference", help="reference cloud for cloud-to-cloud figures")
     p.add_argument("--truth", help="truth.json of a synthetic scene (object sizes)")
+    p.add_argument(
+        "--registration", help="registration.json to check against the truth's T_lidar_photo"
+    )
+    p.add_argument(
+        "--alignment",
+        help="yaw.json of the axis alignment, when the registration's target "
+        "was the axis-aligned LiDAR",
+    )
     p.add_argument("--k", type=int, default=50, help="neighbours of the kNN statistics")
     p.add_argument(
         "--tau",
@@ -714,6 +811,53 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fine", help="comma-separated fine chain, e.g. icp_point_to_point,gicp")
     p.add_argument("--init", help="text file with a 4x4 initial T_target_source")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sampling")
+
+    p = add(
+        "clip",
+        _cmd_clip,
+        "Keep the points of CLOUD inside a region: the 3D convex hull of --hull-of (its "
+        "outliers removed, grown by --margin), or with --cameras the 2D hull of the camera "
+        "centres (camera_hull) or their frustums (camera_plane). LAS/LAZ streamed in chunks.",
+    )
+    p.add_argument("cloud", help="cloud to clip (LAS/LAZ streamed; PLY/PCD/E57 read whole)")
+    p.add_argument("--hull-of", help="reference cloud of the convex hull (same frame as CLOUD)")
+    p.add_argument("--cameras", help="cameras.json (with --registration) or a synthetic truth.json")
+    p.add_argument("--registration", help="registration.json or truth.json: SfM → LiDAR frame")
+    p.add_argument(
+        "--map-reference",
+        action="store_true",
+        help="--hull-of is in the SfM frame: map it with --registration",
+    )
+    p.add_argument("--type", choices=["convex_hull", "camera_hull", "camera_plane"], help="method")
+    p.add_argument("--margin", type=float, help="grow the hull by this many metres")
+    p.add_argument("--out", required=True, help="output cloud (written atomically)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (0: inline)")
+    p.add_argument("--chunk-points", type=int, default=2_000_000, help="points per chunk")
+
+    p = add(
+        "fuse",
+        _cmd_fuse,
+        "Fuse clouds (same frame) into weighted voxel centroids with per-voxel counts, weight "
+        "and mean colour; uncoloured voxels coloured from the nearest coloured ones or, with "
+        "--cameras, from the photos (occlusion-tested). LAS/LAZ inputs streamed in chunks.",
+    )
+    p.add_argument("clouds", nargs="+", help="clouds to fuse (first: LiDAR, then photo clouds)")
+    p.add_argument("--out", required=True, help="fused.las / .laz / .ply (written atomically)")
+    p.add_argument("--voxel-size", type=float, default=0.01, help="voxel edge, m")
+    p.add_argument("--weights", type=float, nargs="+", help="weight per cloud (default 1 each)")
+    p.add_argument("--coarse-factor", type=int, default=1, help="adaptive coarse cell, voxels")
+    p.add_argument("--dense-min-points", type=int, default=8, help="points per source for dense")
+    p.add_argument(
+        "--colour",
+        choices=["none", "nearest", "projection", "auto"],
+        default="auto",
+        help="colour onto geometry",
+    )
+    p.add_argument("--cameras", help="cameras.json (with --registration) or truth.json")
+    p.add_argument("--registration", help="registration.json or truth.json: SfM → LiDAR frame")
+    p.add_argument("--photos", help="folder of the photos (default: from the cameras file)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--chunk-points", type=int, default=2_000_000, help="points per chunk")
     return parser
 
 

@@ -8,6 +8,7 @@ points within τ of the evaluated cloud, F = 2PR / (P + R).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,14 +36,18 @@ def nearest_distances(src: F64, dst: F64, *, chunk_points: int = 500_000) -> F64
     return out
 
 
-def distance_summary(d: F64) -> dict[str, float]:
-    """Mean, median, RMS, 95th percentile and maximum of distances."""
+def distance_summary(d: F64, bins: int = 40) -> dict[str, Any]:
+    """Mean, median, RMS, 95th percentile and maximum of distances, and their histogram
+    (``bins`` bins from 0 to the 99th percentile; farther distances in the last bin)."""
+    top = float(np.percentile(d, 99)) or float(d.max()) or 1.0
+    counts, edges = np.histogram(np.minimum(d, top), bins=bins, range=(0.0, top))
     return {
         "mean": float(d.mean()),
         "median": float(np.median(d)),
         "rms": float(np.sqrt(np.mean(d * d))),
         "p95": float(np.percentile(d, 95)),
         "max": float(d.max()),
+        "histogram": {"edges": edges.tolist(), "counts": counts.tolist()},
     }
 
 
@@ -61,8 +66,8 @@ class C2CResult:
         fscore: harmonic mean of precision and recall (0 when both are 0).
     """
 
-    to_reference: dict[str, float]
-    from_reference: dict[str, float]
+    to_reference: dict[str, Any]
+    from_reference: dict[str, Any]
     chamfer: float
     hausdorff: float
     tau: float

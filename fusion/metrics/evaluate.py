@@ -13,7 +13,7 @@ from fusion.metrics.c2c import cloud_to_cloud
 from fusion.metrics.covariance import feature_stats
 from fusion.metrics.knn import knn_stats
 from fusion.metrics.sample import read_subsample
-from fusion.metrics.sizes import oriented_box, size_errors
+from fusion.metrics.sizes import oriented_box, size_errors, standing_object
 
 
 @dataclass(frozen=True)
@@ -39,9 +39,15 @@ def evaluate(
     *,
     reference: Path | None = None,
     truth: Path | None = None,
+    registration: Path | None = None,
+    alignment: Path | None = None,
 ) -> dict[str, Any]:
     """kNN statistics and eigenvalue features of a cloud; with a reference, cloud-to-cloud
-    figures; with a synthetic scene's truth and an ``object_id`` attribute, object sizes.
+    figures; with a synthetic scene's truth: object sizes (per ``object_id`` when the cloud
+    has that attribute, else the cloud is taken as the clipped target object standing on the
+    floor) and, given a ``registration.json``, its errors against the true T_lidar_photo
+    (``alignment``: the axis alignment's ``yaw.json`` when the registration's target was the
+    axis-aligned LiDAR).
 
     Raises:
         InputError: unreadable inputs, or too few points.
@@ -80,7 +86,78 @@ def evaluate(
         result["c2c"] = _c2c(cloud.xyz, reference, options)
     if truth is not None and options.object_sizes and "object_id" in cloud.attributes:
         result["objects"] = _object_sizes(cloud.xyz, cloud.attributes["object_id"], truth)
+    elif truth is not None and options.object_sizes:
+        result["objects"] = [_clipped_object_size(cloud.xyz, truth, cloud_path)]
+    if truth is not None and registration is not None:
+        result["registration"] = _registration_error(registration, truth, alignment)
     return result
+
+
+def _clipped_object_size(xyz: np.ndarray, truth_path: Path, cloud_path: Path) -> dict[str, Any]:
+    """The truth's target object measured as the standing object of a clipped cloud."""
+    from fusion.synth import load_truth
+
+    truth = load_truth(truth_path)
+    obj = truth.target
+    name = obj["name"]
+    try:
+        seg = standing_object(xyz)
+    except ValueError as exc:
+        raise InputError(cloud_path, str(exc), field="points") from exc
+    true = [obj["size"]["length"], obj["size"]["width"], obj["size"]["height"]]
+    return {
+        "name": name,
+        "id": obj["id"],
+        "points": int(seg.mask.sum()),
+        "segmented": "standing on the floor (clipped cloud)",
+        "floor_z": seg.floor_z,
+        "extents": seg.box.extents.tolist(),
+        "yaw_deg": seg.box.yaw_deg,
+        "sizes": size_errors(seg.box.extents, true),
+    }
+
+
+def _registration_error(
+    registration: Path, truth_path: Path, alignment: Path | None
+) -> dict[str, Any]:
+    """Errors of a registration.json's T_target_source against the truth's T_lidar_photo,
+    mapped into the registration's target frame (the LAS file frame, or the axis-aligned
+    one), the translation measured at the true object centre."""
+    import json
+
+    from fusion.metrics.registration_error import transform_error
+    from fusion.synth import load_truth
+    from fusion.types import Sim3
+
+    truth = load_truth(truth_path)
+    try:
+        T_est = Sim3.from_dict(json.loads(Path(registration).read_text())["T_target_source"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(
+            registration, f"not a registration.json: {exc}", field="T_target_source"
+        ) from exc
+    T_target_local = Sim3(1.0, np.eye(3), truth.lidar_offset)  # lidar_local → LAS file frame
+    frame = "LiDAR file"
+    if alignment is not None:
+        try:
+            T_aligned = Sim3.from_dict(json.loads(Path(alignment).read_text())["T_aligned_input"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise InputError(alignment, f"not a yaw.json: {exc}", field="T_aligned_input") from exc
+        T_target_local = T_aligned @ T_target_local
+        frame = "axis-aligned LiDAR"
+    T_true = T_target_local @ truth.T_lidar_photo
+    centre_photo = truth.T_lidar_photo.inverse().apply(
+        np.asarray(truth.target["box"]["centre"], dtype=np.float64)[None]
+    )[0]
+    err = transform_error(T_est, T_true, centre_photo)
+    size = 2.0 * float(np.linalg.norm(truth.target["box"]["half_extents"]))
+    return {
+        **err.to_dict(),
+        "translation_rel": err.translation / size,
+        "frame": frame,
+        "scale_est": T_est.scale,
+        "scale_true": T_true.scale,
+    }
 
 
 def summary(result: dict[str, Any]) -> dict[str, Any]:
@@ -88,6 +165,13 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"knn_mean": result["knn"]["mean"], "knn_std": result["knn"]["std"]}
     if "c2c" in result:
         out.update(fscore=result["c2c"]["fscore"], chamfer=result["c2c"]["chamfer"])
+    if "registration" in result:
+        r = result["registration"]
+        out.update(
+            registration_rotation_deg=r["rotation_deg"],
+            registration_translation_m=r["translation"],
+            registration_scale_rel=r["scale_rel"],
+        )
     for obj in result.get("objects", []):
         for dim, row in zip(("length", "width", "height"), obj["sizes"], strict=True):
             out[f"{obj['name']}.{dim}_m"] = row["measured"]

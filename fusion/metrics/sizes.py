@@ -78,3 +78,64 @@ def size_errors(measured: ArrayLike, true: ArrayLike) -> list[dict[str, float]]:
         }
         for a, b in zip(m, t, strict=True)
     ]
+
+
+@dataclass(frozen=True)
+class StandingObject:
+    """An object segmented from a clipped cloud that holds it and the floor it stands on.
+
+    Attributes:
+        mask: (N,) the object's points.
+        floor_z: height of the floor plane, cloud units.
+        box: its gravity-aligned box; the height runs from the floor to the object's top.
+    """
+
+    mask: NDArray[np.bool_]
+    floor_z: float
+    box: OrientedBox
+
+
+def floor_height(z: ArrayLike, *, bin_m: float = 0.01) -> float:
+    """Height of the floor in a clipped cloud: the densest horizontal slab among the lower
+    half of the points, refined to the median height of the points within one bin of it."""
+    zz = np.asarray(z, dtype=np.float64)
+    low = zz[zz <= np.median(zz)]
+    edges = np.arange(low.min(), low.max() + 2 * bin_m, bin_m)
+    counts, edges = np.histogram(low, bins=edges)
+    peak = 0.5 * (edges[int(np.argmax(counts))] + edges[int(np.argmax(counts)) + 1])
+    near = zz[np.abs(zz - peak) <= bin_m]
+    return float(np.median(near))
+
+
+def standing_object(
+    xyz: ArrayLike, *, floor_tol_m: float = 0.02, cell_m: float = 0.05, trim: float = 0.001
+) -> StandingObject:
+    """Segment the object of a clipped cloud (an object and some floor around it): points
+    more than ``floor_tol_m`` above the floor, the largest group of them connected through
+    occupied cells of ``cell_m``; its box's height is measured from the floor plane (the
+    object stands on it), so the slab hidden in the floor tolerance is not lost.
+
+    Raises:
+        ValueError: fewer than 3 points above the floor.
+    """
+    from scipy import ndimage
+
+    p = np.asarray(xyz, dtype=np.float64)
+    floor_z = floor_height(p[:, 2])
+    above = p[:, 2] > floor_z + floor_tol_m
+    if above.sum() < 3:
+        raise ValueError("fewer than 3 points above the floor: no standing object")
+    q = p[above]
+    cells = np.floor((q - q.min(axis=0)) / cell_m).astype(np.int64)
+    grid = np.zeros(tuple(cells.max(axis=0) + 1), dtype=bool)
+    grid[tuple(cells.T)] = True
+    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+    point_label = labels[tuple(cells.T)]
+    largest = int(np.argmax(np.bincount(point_label)[1:])) + 1 if n else 0
+    mask = np.zeros(len(p), dtype=bool)
+    mask[np.flatnonzero(above)[point_label == largest]] = True
+    box = oriented_box(p[mask], trim=trim)
+    top = float(np.percentile(p[mask, 2], 100 * (1 - trim)))
+    extents = np.array([box.extents[0], box.extents[1], top - floor_z])
+    centre = np.array([box.centre[0], box.centre[1], 0.5 * (top + floor_z)])
+    return StandingObject(mask, floor_z, OrientedBox(centre, box.yaw_deg, extents))

@@ -141,10 +141,36 @@ def _metrics_tables(rep: Report, stage: str, m: dict[str, Any]) -> None:
             ]
             for dim, r in zip(("length", "width", "height"), obj["sizes"], strict=True)
         ]
+        how = f", {obj['segmented']}" if "segmented" in obj else ""
         rep.tables.append(
             (
-                f"{stage}: size of {obj['name']} ({obj['points']} points)",
+                f"{stage}: size of {obj['name']} ({obj['points']} points{how})",
                 (["dimension", "measured (m)", "true (m)", "diff (cm)", "diff (%)"], rows),
+            )
+        )
+    if "registration" in m:
+        r = m["registration"]
+        rep.tables.append(
+            (
+                f"{stage}: registration against the truth ({r['frame']} frame)",
+                (
+                    [
+                        "rotation error (°)",
+                        "translation error",
+                        "of the object size (%)",
+                        "scale error (%)",
+                        "scale (estimated / true)",
+                    ],
+                    [
+                        [
+                            f"{r['rotation_deg']:.4f}",
+                            f"{r['translation']:.4g}",
+                            f"{100 * r['translation_rel']:.3f}",
+                            f"{100 * r['scale_rel']:.4f}",
+                            f"{r['scale_est']:.6g} / {r['scale_true']:.6g}",
+                        ]
+                    ],
+                ),
             )
         )
     if "c2c" in m:
@@ -153,6 +179,17 @@ def _metrics_tables(rep: Report, stage: str, m: dict[str, Any]) -> None:
             [d, *(f"{c[d][k]:.5g}" for k in ("mean", "median", "rms", "p95", "max"))]
             for d in ("to_reference", "from_reference")
         ]
+        from fusion.report.figures import histogram_counts
+
+        for d, label in (("to_reference", "to the reference"), ("from_reference", "from it")):
+            h = c[d].get("histogram")
+            if h:
+                rep.figures.append(
+                    (
+                        f"{stage}: cloud-to-cloud distances {label}",
+                        histogram_counts(h["edges"], h["counts"], f"distances {label}", "distance"),
+                    )
+                )
         rep.tables.append(
             (
                 f"{stage}: cloud-to-cloud distances (τ = {c['tau']:.4g}: precision "

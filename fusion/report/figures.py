@@ -72,3 +72,16 @@ def histogram(values: NDArray[np.float64], title: str, xlabel: str, bins: int = 
     ax.set_ylabel("points")
     fig.tight_layout()
     return _save(fig)
+
+
+def histogram_counts(edges: list[float], counts: list[int], title: str, xlabel: str) -> bytes:
+    """A histogram drawn from precomputed ``counts`` over bin ``edges`` (len(counts) + 1)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    e = np.asarray(edges, dtype=np.float64)
+    ax.bar(e[:-1], counts, width=np.diff(e), align="edge", color="#4477aa")
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("points")
+    fig.tight_layout()
+    return _save(fig)

@@ -38,7 +38,13 @@ class MetricsStage(Stage):
 
     type_name = "metrics"
     Config = MetricsConfig
-    inputs: ClassVar[dict[str, bool]] = {"cloud": True, "reference": False, "truth": False}
+    inputs: ClassVar[dict[str, bool]] = {
+        "cloud": True,
+        "reference": False,
+        "truth": False,
+        "registration": False,
+        "alignment": False,
+    }
     outputs = ("metrics",)
     summary = "quality metrics of a cloud (kNN, covariance features, C2C, P/R/F, sizes)"
 
@@ -60,6 +66,8 @@ class MetricsStage(Stage):
             options,
             reference=ctx.inputs.get("reference"),
             truth=ctx.inputs.get("truth"),
+            registration=ctx.inputs.get("registration"),
+            alignment=ctx.inputs.get("alignment"),
         )
         out = write_json_atomic(ctx.out_dir / "metrics.json", result)
         return StageResult(artefacts={"metrics": out}, metrics=summary(result))

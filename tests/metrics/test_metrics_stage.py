@@ -80,3 +80,38 @@ def test_metrics_and_report_commands(run: Path, tmp_path: Path, capsys) -> None:
     )
     assert (tmp_path / "rep" / "report.html").stat().st_size > 100_000
     assert main(["-q", "report", str(tmp_path)]) == 2
+
+
+def test_registration_error_against_the_truth(run: Path, tmp_path: Path) -> None:
+    """A registration.json off the truth by a known turn and scale is measured as such, in the
+    LiDAR file frame and in an axis-aligned frame."""
+    import numpy as np
+
+    from fusion.metrics.evaluate import MetricsOptions, evaluate
+    from fusion.synth import load_truth
+    from fusion.types import Sim3
+
+    truth_path = run / "scene" / "truth.json"
+    truth = load_truth(truth_path)
+    T_file = Sim3(1.0, np.eye(3), truth.lidar_offset) @ truth.T_lidar_photo
+    c, s = np.cos(np.radians(0.5)), np.sin(np.radians(0.5))
+    turn = Sim3(1.002, np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]), np.zeros(3))
+    T_aligned = Sim3.from_yaw(np.radians(12.0), truth.lidar_offset + 1.0)
+    cases = [(T_file, None, "LiDAR file"), (T_aligned @ T_file, T_aligned, "axis-aligned LiDAR")]
+    for T_true, T_al, frame in cases:
+        reg = tmp_path / "registration.json"
+        reg.write_text(json.dumps({"T_target_source": (T_true @ turn).to_dict()}))
+        al = None
+        if T_al is not None:
+            al = tmp_path / "yaw.json"
+            al.write_text(json.dumps({"T_aligned_input": T_al.to_dict()}))
+        r = evaluate(
+            run / "scene" / "lidar.las",
+            MetricsOptions(k=8, max_points=5_000),
+            truth=truth_path,
+            registration=reg,
+            alignment=al,
+        )["registration"]
+        assert r["frame"] == frame
+        assert abs(r["rotation_deg"] - 0.5) < 1e-6
+        assert abs(r["scale_rel"] - 0.002) < 1e-9

@@ -88,3 +88,34 @@ def test_oriented_box_of_a_rotated_bench() -> None:
     np.testing.assert_allclose(obb.centre, [5.0, 3.0, 1.225], atol=0.01)
     rows = size_errors(obb.extents, [2.0, 0.45, 0.45])
     assert abs(rows[0]["pct_diff"]) < 0.5
+
+
+def test_standing_object_on_a_floor_is_measured_from_the_floor() -> None:
+    from fusion.metrics.sizes import standing_object
+
+    rng = np.random.default_rng(4)
+    floor = np.column_stack(
+        [rng.uniform(-1.5, 1.5, 60_000), rng.uniform(-1.5, 1.5, 60_000), np.zeros(60_000)]
+    )
+    floor[:, 2] = 0.5 + rng.normal(0, 0.001, len(floor))
+    box = _box_surface(rng, np.array([0.8, 0.6, 1.2]), 40_000)  # centred at the origin
+    a = np.radians(30.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+    box = box @ R.T + np.array([0.0, 0.0, 0.5 + 0.6])
+    box = box[box[:, 2] > 0.5 + 1e-3]  # the bottom face is hidden in the floor
+    clutter = rng.uniform(-0.05, 0.05, (300, 3)) + np.array([1.3, 1.3, 0.6])  # a small thing
+    seg = standing_object(np.vstack([floor, box, clutter]))
+    assert abs(seg.floor_z - 0.5) < 0.002
+    np.testing.assert_allclose(seg.box.extents, [0.8, 0.6, 1.2], rtol=0.01)
+    assert abs(seg.box.yaw_deg - 30.0) < 1.0
+    assert not seg.mask[-300:].any()  # the clutter is another component
+
+
+def _box_surface(rng: np.random.Generator, size: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points uniformly on the surface of a box of ``size`` centred at the origin."""
+    half = size / 2
+    areas = np.array([half[1] * half[2], half[0] * half[2], half[0] * half[1]] * 2)
+    face = rng.choice(6, n, p=areas / areas.sum())
+    p = rng.uniform(-1, 1, (n, 3))
+    p[np.arange(n), face % 3] = np.where(face < 3, 1.0, -1.0)
+    return p * half

@@ -1,0 +1,131 @@
+"""The ``clip`` stage: crop a cloud (e.g. the LiDAR) and the reference (the registered photo
+cloud) to the object, by a convex hull, the camera hull or the camera frustums."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+from pydantic import Field
+
+from fusion.atomic import write_json_atomic
+from fusion.clip.regions import CameraHullConfig, CameraPlaneConfig, ConvexHullConfig
+from fusion.config import StageConfig
+from fusion.pipeline import Stage, StageContext, StageResult, register_stage
+
+ClipMethod = ConvexHullConfig | CameraHullConfig | CameraPlaneConfig
+
+
+class ClipConfig(StageConfig):
+    """Options of the clipping."""
+
+    type: str = "clip"
+    method: ClipMethod = Field(default_factory=ConvexHullConfig, discriminator="type")
+    """The clipper, selected by its `type`: `convex_hull` (3D hull of the reference, its
+    outliers removed, grown by `margin_m`), `camera_hull` (2D hull of the camera centres grown
+    by `margin_m`, between `floor_z_m` and `ceiling_z_m`) or `camera_plane` (in front of the
+    cameras and inside their image frames)."""
+    map_reference: bool = False
+    """The reference is in the photo (SfM) frame (e.g. the raw photo cloud): map it into the
+    cloud's frame with the `registration` input (registration.json or a synthetic truth.json).
+    False: the reference is already in the cloud's frame (e.g. `register.registered`)."""
+    output_format: Literal["las", "laz", "ply"] | None = None
+    """Format of the clipped cloud; unset: the input's (LAS/LAZ stay LAS/LAZ, others PLY)."""
+    chunk_points: int = Field(default=2_000_000, gt=0)
+    """Points per chunk when streaming LAS/LAZ."""
+
+
+@register_stage
+class ClipStage(Stage):
+    """Keeps the points of the cloud and of the reference that lie in the object's region."""
+
+    type_name = "clip"
+    Config = ClipConfig
+    inputs: ClassVar[dict[str, bool]] = {
+        "cloud": True,
+        "reference": True,
+        "cameras": False,
+        "registration": False,
+    }
+    outputs = ("clipped", "reference_clipped", "clip_report")
+    summary = "crop the cloud and the reference to the object (convex hull, camera hull/planes)"
+
+    def run(self, ctx: StageContext) -> StageResult:
+        """Build the region, clip both clouds, write clip.json with kept/removed counts."""
+        from fusion.clip import ClipInputs, build_region, clip_file, las_bounds, load_cameras
+        from fusion.clip.frames import load_transform
+        from fusion.clip.run import check_overlap, read_whole
+        from fusion.errors import InputError
+        from fusion.io import write_cloud
+        from fusion.parallel import make_executor
+
+        cfg = ctx.config
+        assert isinstance(cfg, ClipConfig)
+        cloud_path, ref_path = ctx.inputs["cloud"], ctx.inputs["reference"]
+        registration = ctx.inputs.get("registration")
+        reference = read_whole(ref_path)
+        if cfg.map_reference:
+            if registration is None:
+                raise InputError(
+                    ref_path,
+                    "map_reference needs a registration input",
+                    expected="inputs.registration",
+                )
+            reference = reference.transformed(load_transform(registration))
+        bounds = las_bounds(cloud_path)
+        check_overlap(
+            bounds,
+            (reference.xyz.min(axis=0), reference.xyz.max(axis=0)),
+            str(cloud_path),
+            str(ref_path),
+            slack=0.0,
+        )
+        cams = None
+        if "cameras" in ctx.inputs:
+            cams = load_cameras(ctx.inputs["cameras"], registration)
+        inputs = ClipInputs(
+            reference=reference.xyz,
+            cameras=cams.views if cams else None,
+            reference_name=str(ref_path),
+            cameras_name=str(ctx.inputs.get("cameras")) if cams else None,
+        )
+        region = build_region(cfg.method, inputs)
+        suffix = cfg.output_format or _same_format(cloud_path)
+        clipped = ctx.out_dir / f"clipped.{suffix}"
+        with make_executor(ctx.executor) as ex:
+            counts = clip_file(
+                cloud_path, clipped, region, executor=ex, chunk_points=cfg.chunk_points
+            )
+        ref_mask = region.contains(reference.xyz)
+        inliers = inputs.diagnostics.get("reference_inliers")
+        if inliers is not None:
+            ref_mask &= inliers
+        ref_out = ctx.out_dir / "reference_clipped.ply"
+        write_cloud(ref_out, reference.select(ref_mask))
+        report: dict[str, Any] = {
+            "method": cfg.method.model_dump(mode="json"),
+            "region": region.describe(),
+            "cloud": counts.to_dict(),
+            "reference": {
+                "file": str(ref_path),
+                "points": len(reference),
+                "kept": int(ref_mask.sum()),
+                "removed": int(len(reference) - ref_mask.sum()),
+            },
+        }
+        out = write_json_atomic(ctx.out_dir / "clip.json", report)
+        return StageResult(
+            artefacts={"clipped": clipped, "reference_clipped": ref_out, "clip_report": out},
+            metrics={
+                "method": cfg.method.type,
+                "cloud_kept": counts.kept,
+                "cloud_removed": counts.removed,
+                "reference_kept": report["reference"]["kept"],
+                "reference_removed": report["reference"]["removed"],
+            },
+        )
+
+
+def _same_format(path: Path) -> str:
+    suffix = path.suffix.lower().lstrip(".")
+    return suffix if suffix in ("las", "laz") else "ply"
