@@ -46,18 +46,24 @@ stages:
       roi: {centre: [500001.38, 5399999.35, 100.9], radius: 3.0}
   clip:
     type: clip                 # keep the LiDAR inside the registered photo cloud's convex hull
-    inputs: {cloud: align.lidar, reference: register.registered}
+    inputs: {cloud: align.lidar, reference: register.registered, cameras: null, registration: null}
     method: {type: convex_hull}
   fuse:
     type: fuse                 # weighted voxel fusion; photo colour carried onto LiDAR points
-    inputs: {lidar: clip.clipped, photo: clip.reference_clipped}
+    inputs: {lidar: clip.clipped, photo: clip.reference_clipped, cameras: null, photos: null,
+             registration: null}
     voxel_size_m: 0.01
     coarse_factor: 2
     photo_weight: 0.5
     colour: {method: nearest}
+    photo_redundant_m: 0.03    # where the LiDAR saw, keep its geometry; photo points fill gaps
   metrics:
-    type: metrics              # kNN, covariance features, object sizes against the truth
-    inputs: {cloud: align.lidar, truth: scene.truth}
+    type: metrics              # the LiDAR: kNN, features, object sizes; the registration vs truth
+    inputs: {cloud: align.lidar, truth: scene.truth, registration: register.registration,
+             alignment: align.yaw}
+  metrics_fused:
+    type: metrics              # the fused cloud: the statue's size measured on it
+    inputs: {cloud: fuse.fused, truth: scene.truth, registration: null}
   report:
     type: report               # runs/demo/report/report.html: open it in a browser
-    inputs: {cloud: align.lidar}
+    inputs: {cloud: fuse.fused}

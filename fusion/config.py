@@ -58,9 +58,10 @@ class StageConfig(StrictModel):
 
     type: str
     """The stage type (see `fusion stages`). Defaults to the stage's name."""
-    inputs: dict[str, str] = Field(default_factory=dict)
-    """Bind a named input to `stage.artefact` or to a file path (relative to the config file).
-    Unbound inputs take the latest earlier stage's artefact of the same name."""
+    inputs: dict[str, str | None] = Field(default_factory=dict)
+    """Bind a named input to `stage.artefact` or to a file path (relative to the config file),
+    or to null to leave an optional input unbound. Unbound inputs take the latest earlier
+    stage's artefact of the same name."""
 
 
 class RunConfig(StrictModel):

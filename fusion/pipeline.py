@@ -275,6 +275,12 @@ def _bind_inputs(
     for input_name, required in cls.inputs.items():
         key = f"stages.{name}.inputs.{input_name}"
         ref = config.inputs.get(input_name)
+        if input_name in config.inputs and ref is None:
+            if required:
+                raise ConfigError(
+                    f"required input '{input_name}' cannot be null", file=source, key=key
+                )
+            continue  # explicitly unbound
         if ref is not None:
             m = _REF.match(ref)
             if m and m.group(1) in by_name:

@@ -221,6 +221,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("bench_out"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-cpd", action="store_true", help="skip the CPD scaling test")
+    ap.add_argument(
+        "--reuse-pairs",
+        action="store_true",
+        help="reuse the pair files of an earlier run with the same --pairs/--density/--seed",
+    )
     args = ap.parse_args()
     if not (args.scene / "truth.json").exists():
         from fusion.synth import SceneSpec, generate_scene
@@ -249,40 +254,53 @@ def main() -> None:
             args.scene,
             progress=False,
         )
-    lidar, photo, centre, size = load_scene(args.scene)
     rng = np.random.default_rng(args.seed)
     pair_dir = args.out / "register_pairs"
     pair_dir.mkdir(parents=True, exist_ok=True)
     jobs = []
-    for i in range(args.pairs + args.density):
+    n_all = args.pairs + args.density
+    files = [pair_dir / f"pair_{i:03d}.npz" for i in range(n_all)]
+    reuse = args.reuse_pairs and all(f.exists() for f in files)
+    if not reuse:
+        lidar, photo, centre, size = load_scene(args.scene)
+    for i, f in enumerate(files):
         sweep = i >= args.pairs
-        k = i - args.pairs  # density sweep: ratios log-spaced over 0.1–10
-        ratio = 0.1 * 100 ** (k / max(args.density - 1, 1)) if sweep else None
-        p = make_pair(
-            lidar,
-            photo,
-            centre,
-            size,
-            rng,
-            source_points=None if sweep else 100_000,
-            density_ratio=ratio,
-        )
-        f = pair_dir / f"pair_{i:03d}.npz"
-        np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=size)
+        if reuse:  # the same seed made them: the same pairs
+            meta = json.loads(str(np.load(f)["meta"]))
+        else:
+            k = i - args.pairs  # density sweep: ratios log-spaced over 0.1–10
+            ratio = 0.1 * 100 ** (k / max(args.density - 1, 1)) if sweep else None
+            p = make_pair(
+                lidar,
+                photo,
+                centre,
+                size,
+                rng,
+                source_points=None if sweep else 100_000,
+                density_ratio=ratio,
+            )
+            meta = {
+                "pair": i,
+                "set": "density" if sweep else "main",
+                "scale": p.T_target_source.scale,
+                "overlap": p.overlap,
+                "density_ratio": p.density_ratio,
+                "source_points": len(p.source),
+                "target_points": len(p.target),
+            }
+            np.savez(
+                f,
+                source=p.source,
+                target=p.target,
+                T=p.T_target_source.matrix,
+                size=size,
+                meta=json.dumps(meta),
+            )
         methods = list(METHODS_ALL)
         if not sweep and i < args.subset:
             methods += METHODS_SUBSET
         if not sweep and i < args.probreg:
             methods.append("probreg_cpd")
-        meta = {
-            "pair": i,
-            "set": "density" if sweep else "main",
-            "scale": p.T_target_source.scale,
-            "overlap": p.overlap,
-            "density_ratio": p.density_ratio,
-            "source_points": len(p.source),
-            "target_points": len(p.target),
-        }
         jobs.append((f, methods, meta))
     records = []
     for f, methods, meta in jobs:

@@ -104,3 +104,13 @@ def test_failed_stage_keeps_previous_complete_result(tmp_path: Path) -> None:
     assert not [p for p in run.iterdir() if p.name.startswith(".second")]
     manifest = json.loads((run / MANIFEST).read_text())
     assert manifest["status"] == "failed" and "asked to fail" in manifest["error"]
+
+
+def test_an_optional_input_set_to_null_stays_unbound(tmp_path: Path) -> None:
+    text = CONFIG.replace(
+        "second: {type: write_lines, count: 1}",
+        "second: {type: write_lines, count: 1, inputs: {text: null}}",
+    )
+    run = tmp_path / "run"
+    execute(_plan(tmp_path, text), run, progress=False)
+    assert (run / "second" / "lines.txt").read_text().splitlines() == ["second 0 seed=4"]

@@ -486,3 +486,34 @@ def fuse_arrays(
     sums = merge(parts)
     sums, level = coarsen(sums, coarse_factor, dense_min_points)
     return finalise(sums, grid, level)
+
+
+def redundant_voxels(voxels: FusedVoxels, distance_m: float, primary: int = 0) -> NDArray[np.bool_]:
+    """(V,) True for voxels without points of source ``primary`` (the LiDAR) that lie within
+    ``distance_m`` of a voxel with such points: where the LiDAR saw the surface its geometry
+    stands, and the other sources' points there are redundant (and less accurate); they stay
+    where they fill the LiDAR's gaps."""
+    from scipy.spatial import cKDTree
+
+    has_primary = voxels.counts[:, primary] > 0
+    others = np.flatnonzero(~has_primary)
+    out = np.zeros(len(voxels), dtype=bool)
+    if len(others) == 0 or not has_primary.any():
+        return out
+    d, _ = cKDTree(voxels.xyz[has_primary]).query(
+        voxels.xyz[others], k=1, distance_upper_bound=distance_m, workers=-1
+    )
+    out[others[np.isfinite(d)]] = True
+    return out
+
+
+def select_voxels(voxels: FusedVoxels, keep: NDArray[np.bool_]) -> FusedVoxels:
+    """The voxels where ``keep`` (V,) is True."""
+    return FusedVoxels(
+        voxels.xyz[keep],
+        voxels.rgb[keep],
+        voxels.coloured[keep],
+        voxels.counts[keep],
+        voxels.weight[keep],
+        voxels.voxel_size_m[keep],
+    )

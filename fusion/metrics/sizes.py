@@ -107,13 +107,31 @@ def floor_height(z: ArrayLike, *, bin_m: float = 0.01) -> float:
     return float(np.median(near))
 
 
+def face_extent(values: ArrayLike, band: float = 0.02) -> tuple[float, float]:
+    """Where the two outer faces of points along one axis lie: the median of the outermost
+    ``band`` share of the points at each end. Unlike a min/max or a percentile, noise across a
+    flat face (a scan's range noise, photogrammetry's scatter) does not widen it."""
+    v = np.asarray(values, dtype=np.float64)
+    lo_q, hi_q = np.percentile(v, [100 * band, 100 * (1 - band)])
+    return float(np.median(v[v <= lo_q])), float(np.median(v[v >= hi_q]))
+
+
 def standing_object(
-    xyz: ArrayLike, *, floor_tol_m: float = 0.02, cell_m: float = 0.05, trim: float = 0.001
+    xyz: ArrayLike,
+    *,
+    floor_tol_m: float = 0.02,
+    cell_m: float = 0.05,
+    trim: float = 0.001,
+    face_band: float | None = 0.02,
 ) -> StandingObject:
     """Segment the object of a clipped cloud (an object and some floor around it): points
     more than ``floor_tol_m`` above the floor, the largest group of them connected through
     occupied cells of ``cell_m``; its box's height is measured from the floor plane (the
-    object stands on it), so the slab hidden in the floor tolerance is not lost.
+    object stands on it), so the slab hidden in the floor tolerance is not lost, up to the
+    ``1 − trim`` height percentile. With ``face_band`` the horizontal extents are the
+    distances between the outer faces (:func:`face_extent`) along the box's axes — right for
+    objects with flat sides (plinths, crates, benches), short for rounded ones; None: the
+    trimmed box.
 
     Raises:
         ValueError: fewer than 3 points above the floor.
@@ -136,6 +154,15 @@ def standing_object(
     mask[np.flatnonzero(above)[point_label == largest]] = True
     box = oriented_box(p[mask], trim=trim)
     top = float(np.percentile(p[mask, 2], 100 * (1 - trim)))
-    extents = np.array([box.extents[0], box.extents[1], top - floor_z])
+    length, width = box.extents[0], box.extents[1]
     centre = np.array([box.centre[0], box.centre[1], 0.5 * (top + floor_z)])
+    if face_band is not None:
+        a = np.radians(box.yaw_deg)
+        c, sn = np.cos(a), np.sin(a)
+        u0, u1 = face_extent(p[mask, 0] * c + p[mask, 1] * sn, face_band)
+        v0, v1 = face_extent(-p[mask, 0] * sn + p[mask, 1] * c, face_band)
+        length, width = u1 - u0, v1 - v0
+        uc, vc = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
+        centre[:2] = [uc * c - vc * sn, uc * sn + vc * c]
+    extents = np.array([length, width, top - floor_z])
     return StandingObject(mask, floor_z, OrientedBox(centre, box.yaw_deg, extents))

@@ -21,14 +21,14 @@ class PreprocessConfig(StrictModel):
 
     voxel_factor: float = Field(default=2.0, gt=0)
     """Fine voxel edge in median point spacings (each cloud measured in its own units)."""
-    max_source_points: int = Field(default=8_000, gt=10)
+    max_source_points: int = Field(default=5_000, gt=10)
     """At most this many source points after voxelisation (random subset beyond)."""
     max_target_points: int = Field(default=40_000, gt=10)
     """At most this many target points after voxelisation (random subset beyond)."""
     sparse_voxel_ratio: float = Field(default=0.2, ge=0, lt=1)
     """Drop voxels holding fewer points than this share of the median voxel count (isolated
     outliers of dense clouds; a sparse scan loses nothing). 0: keep every voxel."""
-    outlier_neighbours: int = Field(default=16, gt=0)
+    outlier_neighbours: int = Field(default=10, gt=0)
     """Neighbours of the statistical outlier removal."""
     outlier_std_ratio: float = Field(default=3.0, ge=0)
     """Statistical outlier removal threshold in standard deviations (0: off)."""
@@ -124,7 +124,10 @@ class ChecksConfig(StrictModel):
     > 10 % in scale from the winner); the best fitness wins and finishes the chain."""
     restart_points: int = Field(default=1000, gt=10)
     """Source points the restarts use (a random subset)."""
-    restart_iterations: int = Field(default=12, gt=0)
+    restart_screen: float = Field(default=0.5, ge=0, le=1)
+    """A restart is refined only when its start overlaps the target (within 8 inlier
+    distances) at least this share as well as the winner does (0: refine every start)."""
+    restart_iterations: int = Field(default=8, gt=0)
     """Iterations of the first fine step in a restart."""
     flip_restarts: bool = True
     """Also restart from turns of the winner about the source's principal axes by each of

@@ -20,6 +20,12 @@ if TYPE_CHECKING:
     import open3d as o3d
 
 
+def query_workers(n_queries: int) -> int:
+    """Threads for a KD-tree query of ``n_queries`` points: starting threads costs more than
+    it saves below some 50k queries (and on a busy machine), so small queries run on one."""
+    return -1 if n_queries >= 50_000 else 1
+
+
 def check_points(xyz: Any, name: str, *, min_points: int = 10) -> F64:
     """(N, 3) float64 points, or an :class:`InputError` naming ``name``.
 
@@ -45,7 +51,7 @@ def check_points(xyz: Any, name: str, *, min_points: int = 10) -> F64:
 
 
 def median_spacing(
-    xyz: F64, *, sample: int = 4000, max_tree_points: int = 200_000, seed: int = 0
+    xyz: F64, *, sample: int = 2000, max_tree_points: int = 100_000, seed: int = 0
 ) -> float:
     """Median nearest-neighbour distance of (N, 3) points, in their units (sampled).
 
@@ -59,7 +65,7 @@ def median_spacing(
         xyz = xyz[rng.choice(len(xyz), max_tree_points, replace=False)]
     pick = xyz if len(xyz) <= sample else xyz[rng.choice(len(xyz), sample, replace=False)]
     tree = cKDTree(xyz, balanced_tree=False, compact_nodes=False)  # faster to build
-    d, _ = tree.query(pick, k=2, workers=-1)
+    d, _ = tree.query(pick, k=2, workers=query_workers(len(pick)))
     spacing = float(np.median(d[:, 1])) * correction
     if spacing <= 0:  # many duplicate points
         positive = d[:, 1][d[:, 1] > 0]
@@ -84,7 +90,8 @@ def voxel_downsample(xyz: F64, voxel: float, *, sparse_ratio: float = 0.0) -> F6
     """
     if voxel <= 0 or len(xyz) == 0:
         return xyz
-    cells = np.floor((xyz - xyz.min(axis=0)) / voxel).astype(np.int64)
+    lo = np.array([xyz[:, j].min() for j in range(3)])  # per column: faster than min(axis=0)
+    cells = np.floor((xyz - lo) / voxel).astype(np.int64)
     dims = cells.max(axis=0) + 1
     key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
@@ -112,7 +119,7 @@ def remove_outliers(xyz: F64, *, neighbours: int = 16, std_ratio: float = 3.0) -
     """
     if len(xyz) <= neighbours + 1 or std_ratio <= 0:
         return xyz
-    d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=-1)
+    d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=query_workers(len(xyz) * 4))
     mean_d = d[:, 1:].mean(axis=1)
     keep = mean_d <= mean_d.mean() + std_ratio * mean_d.std()
     return xyz[keep]
@@ -180,7 +187,12 @@ def estimate_normals(xyz: F64, radius: float, max_nn: int = 30) -> np.ndarray:
 
 def nn_distances(source_in_target: F64, target_tree: cKDTree, max_distance: float) -> F64:
     """(N,) distance of each point to its nearest target point (inf beyond ``max_distance``)."""
-    d, _ = target_tree.query(source_in_target, k=1, distance_upper_bound=max_distance, workers=-1)
+    d, _ = target_tree.query(
+        source_in_target,
+        k=1,
+        distance_upper_bound=max_distance,
+        workers=query_workers(len(source_in_target)),
+    )
     return np.asarray(d, dtype=np.float64)
 
 

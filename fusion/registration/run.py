@@ -25,6 +25,7 @@ from fusion.registration.preprocess import (
     check_points,
     median_spacing,
     nn_distances,
+    query_workers,
     remove_outliers,
     subsample,
     voxel_downsample,
@@ -176,7 +177,7 @@ def structure_weights(xyz: F64, neighbours: int = 16) -> F64:
     Planes (floors, walls) fit equally well under many wrong alignments; corners, edges and
     curved detail do not, so scores weighted by this tell an alignment from its twins."""
     k = min(neighbours, len(xyz))
-    _, idx = cKDTree(xyz).query(xyz, k=k, workers=-1)
+    _, idx = cKDTree(xyz).query(xyz, k=k, workers=query_workers(len(xyz) * k))
     nb = xyz[idx]
     nb = nb - nb.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nb, nb)
@@ -239,7 +240,17 @@ def _restarts(
     ps_sub = PreparedCloud(
         subsample(ps.xyz, cfg.checks.restart_points, seed), ps.spacing, ps.voxel, ps.points_in
     )
+    # Starts that do not even overlap the target as well as the winner (within the ICP's
+    # capture range) cannot end better than it: skip them unrefined.
+    reach = 4.0 * cfg.checks.inlier_distance * max(pt.voxel, T_best.scale * ps.voxel)
+
+    def overlap(T: Sim3) -> float:
+        return float(np.isfinite(nn_distances(T.apply(ps_sub.xyz), pt.tree, reach)).mean())
+
+    least = cfg.checks.restart_screen * overlap(T_best)
     for k, T0 in enumerate(starts):
+        if overlap(T0) < least:
+            continue
         T_r = _quick_refine(ps_sub, pt, T0, sub, seed + 100 + k)
         out.append((_fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale))
     return out
@@ -315,7 +326,7 @@ def register_clouds(
     moved = T.apply(ps.xyz)
     margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
     near = _near(tgt_c, moved, margin)
-    if len(near) < len(tgt_c):
+    if len(near) < 0.7 * len(tgt_c):  # worth a finer preparation of the part that matters
         pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
         check_points(pt.xyz, f"{target_name} (near the coarse alignment)")
         steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})

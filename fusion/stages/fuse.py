@@ -67,6 +67,10 @@ class FuseConfig(StageConfig):
     """The photo cloud is in the photo (SfM) frame: map it with the `registration` input."""
     colour: ColourConfig = Field(default_factory=ColourConfig)
     """Colour onto geometry."""
+    photo_redundant_m: float | None = Field(default=None, gt=0)
+    """After colouring, drop photo-only voxels within this distance of a voxel with LiDAR
+    points: where the LiDAR saw the surface its geometry stands (carrying the photo colour),
+    and photo points stay only where they fill the LiDAR's gaps. Null: keep every voxel."""
     output_format: Literal["las", "laz", "ply"] = "las"
     """Format of the fused cloud."""
     chunk_points: int = Field(default=2_000_000, gt=0)
@@ -135,6 +139,14 @@ class FuseStage(Stage):
             max_distance_m=c.max_distance_m,
             opts=ProjectionOptions(c.cell_px, c.depth_tolerance_m, c.depth_tolerance_rel),
         )
+        dropped = 0
+        if cfg.photo_redundant_m is not None:
+            from fusion.fuse.voxel import redundant_voxels, select_voxels
+
+            keep = ~redundant_voxels(result.voxels, cfg.photo_redundant_m)
+            dropped = int((~keep).sum())
+            result.voxels = select_voxels(result.voxels, keep)
+            colour_source = colour_source[keep]
         out = write_fused(
             ctx.out_dir / f"fused.{cfg.output_format}",
             result.voxels,
@@ -143,6 +155,7 @@ class FuseStage(Stage):
             crs=result.crs,
         )
         report = fuse_summary(result, colour_source)
+        report["photo_redundant_dropped"] = dropped
         rep = write_json_atomic(ctx.out_dir / "fuse.json", report)
         return StageResult(artefacts={"fused": out, "fuse_report": rep}, metrics=report)
 

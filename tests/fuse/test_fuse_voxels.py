@@ -101,3 +101,17 @@ def test_disjoint_frames_and_empty_clouds_are_errors(tmp_path: Path) -> None:
         fuse_files([a, Source(tmp_path / "far.ply", "photo")], 0.1)
     with pytest.raises(InputError, match="empty.ply.*no points"):
         fuse_files([a, Source(tmp_path / "empty.ply", "photo")], 0.1)
+
+
+def test_photo_voxels_next_to_lidar_are_redundant_and_gaps_stay() -> None:
+    from fusion.fuse.voxel import FusedVoxels, redundant_voxels, select_voxels
+
+    xyz = np.array([[0.0, 0, 0], [0.02, 0, 0], [0.5, 0, 0], [0.03, 0.0, 0.0]])
+    counts = np.array([[3, 0], [0, 2], [0, 4], [1, 1]])  # lidar, photo per voxel
+    v = FusedVoxels(
+        xyz, np.zeros((4, 3), np.uint8), np.zeros(4, bool), counts, np.ones(4), np.full(4, 0.01)
+    )
+    red = redundant_voxels(v, 0.025)
+    assert red.tolist() == [False, True, False, False]  # the far photo voxel fills a gap
+    kept = select_voxels(v, ~red)
+    assert len(kept) == 3 and kept.counts[:, 0].tolist() == [3, 0, 1]

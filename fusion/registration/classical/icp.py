@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from fusion.geometry import estimate_similarity
 from fusion.registration.base import RegistratorConfig, register_registrator
-from fusion.registration.preprocess import fitness_rmse
+from fusion.registration.preprocess import fitness_rmse, query_workers
 from fusion.types import F64, RegistrationResult, Sim3
 
 log = logging.getLogger(__name__)
@@ -99,13 +99,16 @@ class IcpPointToPoint:
         t0 = time.perf_counter()
         cfg = self.cfg
         T = T_target_source_init
+        n_src = len(source)
         d_max = cfg.max_distance * resolution
         converged = False
         scale_free = False
         it = 0
         for it in range(1, cfg.max_iterations + 1):
             moved = T.apply(source)
-            d, idx = tree.query(moved, k=1, distance_upper_bound=d_max, workers=-1)
+            d, idx = tree.query(
+                moved, k=1, distance_upper_bound=d_max, workers=query_workers(n_src)
+            )
             ok = np.isfinite(d)
             if ok.sum() < 10:
                 break
@@ -241,6 +244,7 @@ class IcpPointToPlane:
         tree = cKDTree(target)
         normals = estimate_normals(target, cfg.normal_radius * resolution)
         T = T_target_source_init
+        n_src = len(source)
         d_max = cfg.max_distance * resolution
         k = cfg.kernel_scale * resolution
         n_par = 7 if cfg.with_scale else 6
@@ -248,7 +252,7 @@ class IcpPointToPlane:
         it = 0
         for it in range(1, cfg.max_iterations + 1):  # noqa: B007  (reported after the loop)
             x = T.apply(source)
-            d, idx = tree.query(x, k=1, distance_upper_bound=d_max, workers=-1)
+            d, idx = tree.query(x, k=1, distance_upper_bound=d_max, workers=query_workers(n_src))
             ok = np.isfinite(d)
             if ok.sum() < 10:
                 break

@@ -278,7 +278,7 @@ class _FeatureRegistrator:
     def _fitness(src: F64, tgt: F64, T: Sim3, dist: float) -> float:
         from scipy.spatial import cKDTree
 
-        d, _ = cKDTree(tgt).query(T.apply(src), k=1, distance_upper_bound=dist, workers=-1)
+        d, _ = cKDTree(tgt).query(T.apply(src), k=1, distance_upper_bound=dist)
         return float(np.isfinite(d).mean())
 
 
