@@ -66,4 +66,4 @@ stages:
     inputs: {cloud: fuse.fused, truth: scene.truth, registration: null}
   report:
     type: report               # runs/demo/report/report.html: open it in a browser
-    inputs: {cloud: fuse.fused}
+    inputs: {cloud: fuse.fused, reference: clip.clipped}

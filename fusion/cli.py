@@ -366,10 +366,16 @@ def _cmd_report(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     if not (run_dir / "manifest.json").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no manifest.json)")
-    cloud, total = (None, None)
+    cloud, total, reference = (None, None, None)
     if args.cloud:
-        cloud, total = read_subsample(Path(args.cloud), args.view_points)
-    rep = collect(run_dir, cloud, Path(args.cloud).name if args.cloud else "", total)
+        cloud, total = read_subsample(
+            Path(args.cloud), args.view_points, keep_attributes=("source",)
+        )
+    if args.reference:
+        reference, _ = read_subsample(Path(args.reference), 500_000, seed=1)
+    rep = collect(
+        run_dir, cloud, Path(args.cloud).name if args.cloud else "", total, reference=reference
+    )
     html_path, md_path = write_report(rep, Path(args.out) if args.out else run_dir / "report")
     _out(f"wrote {html_path} (open it in a browser) and {md_path}")
     return 0
@@ -776,6 +782,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("run_dir", help="a run directory (holding manifest.json)")
     p.add_argument("--cloud", help="a cloud to show in the views and the 3D view")
+    p.add_argument(
+        "--reference", help="colour a view of --cloud by its distance to this reference cloud"
+    )
     p.add_argument("--view-points", type=int, default=40_000, help="points drawn in the views")
     p.add_argument("--out", help="output folder (default: RUN_DIR/report)")
 

@@ -17,7 +17,13 @@ from typing import Any
 import numpy as np
 
 from fusion.atomic import write_text_atomic
-from fusion.report.figures import cloud_views, histogram, png_data_uri
+from fusion.report.figures import (
+    cloud_views,
+    cloud_views_by_source,
+    cloud_views_by_value,
+    histogram,
+    png_data_uri,
+)
 from fusion.types import Cloud, Sim3
 
 Table = tuple[list[str], list[list[str]]]
@@ -57,10 +63,16 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
 
 
 def collect(
-    run_dir: Path, cloud: Cloud | None, cloud_name: str, cloud_points: int | None = None
+    run_dir: Path,
+    cloud: Cloud | None,
+    cloud_name: str,
+    cloud_points: int | None = None,
+    *,
+    reference: Cloud | None = None,
 ) -> Report:
     """Build the report's content from a run directory and optionally a cloud to show (a
-    subsample of a cloud of ``cloud_points`` points)."""
+    subsample of a cloud of ``cloud_points`` points; views coloured by its ``source``
+    attribute when it has one, and by distance to ``reference`` when given)."""
     manifest = json.loads((run_dir / "manifest.json").read_text())
     rep = Report(title=f"fusion report — {manifest['config'].get('name', run_dir.name)}")
     rep.tables.append(
@@ -125,7 +137,7 @@ def collect(
     config_text = json.dumps(manifest.get("config", {}), indent=2)
     rep.tables.append(("Resolved config", (["config"], [[config_text]])))
     if cloud is not None and len(cloud):
-        _cloud_sections(rep, cloud, cloud_name, cloud_points or len(cloud))
+        _cloud_sections(rep, cloud, cloud_name, cloud_points or len(cloud), reference)
     return rep
 
 
@@ -200,7 +212,12 @@ def _metrics_tables(rep: Report, stage: str, m: dict[str, Any]) -> None:
 
 
 def _cloud_sections(
-    rep: Report, cloud: Cloud, name: str, total: int, max_view: int = 40_000
+    rep: Report,
+    cloud: Cloud,
+    name: str,
+    total: int,
+    reference: Cloud | None = None,
+    max_view: int = 40_000,
 ) -> None:
     from fusion.metrics import knn_distances
     from fusion.report.view3d import scatter3d_html
@@ -210,9 +227,29 @@ def _cloud_sections(
     sub = cloud.select(idx)
     # Views in local coordinates: georeferenced offsets of 10^6 m make unreadable axes.
     origin = np.floor(sub.xyz.min(axis=0))
+    source = sub.attributes.get("source")
+    distance = None
+    if reference is not None and len(reference):
+        from fusion.metrics.c2c import nearest_distances
+
+        distance = nearest_distances(sub.xyz, reference.xyz)
     sub = Cloud(xyz=sub.xyz - origin, rgb=sub.rgb)
     name = f"{name} (axes relative to {origin.tolist()})"
     rep.figures.append((f"{name}: top and side views", cloud_views(sub.xyz, sub.rgb, name)))
+    if source is not None:
+        rep.figures.append(
+            (
+                f"{name}: coloured by source",
+                cloud_views_by_source(sub.xyz, np.asarray(source), name),
+            )
+        )
+    if distance is not None:
+        rep.figures.append(
+            (
+                f"{name}: coloured by distance to the reference",
+                cloud_views_by_value(sub.xyz, distance, name, "distance to the reference"),
+            )
+        )
     if len(sub) > 11:
         mean_d, _, _ = knn_distances(sub.xyz, 10)
         rep.figures.append(

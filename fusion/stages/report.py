@@ -18,6 +18,8 @@ class ReportConfig(StageConfig):
     type: str = "report"
     view_points: int = Field(default=40_000, gt=0)
     """Points of the shown cloud drawn in the views and the interactive 3D view."""
+    reference_points: int = Field(default=500_000, gt=0)
+    """Points of the reference (subsample) the shown cloud's distances are measured to."""
 
 
 @register_stage
@@ -26,7 +28,7 @@ class ReportStage(Stage):
 
     type_name = "report"
     Config = ReportConfig
-    inputs: ClassVar[dict[str, bool]] = {"cloud": False}
+    inputs: ClassVar[dict[str, bool]] = {"cloud": False, "reference": False}
     outputs = ("report", "report_md")
     summary = "self-contained HTML report (+ Markdown) of the run: tables, plots, 3D view"
 
@@ -37,9 +39,16 @@ class ReportStage(Stage):
         cloud = None
         name = ""
         total = None
+        reference = None
         if "cloud" in ctx.inputs:
-            cloud, total = read_subsample(ctx.inputs["cloud"], cfg.view_points, seed=ctx.seed)
+            cloud, total = read_subsample(
+                ctx.inputs["cloud"], cfg.view_points, seed=ctx.seed, keep_attributes=("source",)
+            )
             name = ctx.inputs["cloud"].name
-        rep = collect(ctx.run_dir, cloud, name, total)
+            if "reference" in ctx.inputs:
+                reference, _ = read_subsample(
+                    ctx.inputs["reference"], cfg.reference_points, seed=ctx.seed + 1
+                )
+        rep = collect(ctx.run_dir, cloud, name, total, reference=reference)
         html_path, md_path = write_report(rep, ctx.out_dir)
         return StageResult(artefacts={"report": html_path, "report_md": md_path})

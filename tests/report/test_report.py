@@ -120,3 +120,22 @@ def test_3d_view_is_not_blank(tmp_path: Path) -> None:
     assert view.std() > 10  # not a blank page
     colours = len(np.unique(view.reshape(-1, 3).astype(np.uint8), axis=0))
     assert colours > 200  # the coloured points are drawn (WebGL worked)
+
+
+def test_views_by_source_and_by_distance(report_html: Path) -> None:
+    """A fused cloud (``source`` attribute) gets a view coloured by source, and a reference a
+    view coloured by distance; both are PNG figures of the report."""
+    from fusion.report.build import collect
+    from fusion.types import Cloud
+
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform(0, 2, (3000, 3))
+    fused = Cloud(xyz=xyz, attributes={"source": rng.integers(1, 4, 3000).astype(np.uint8)})
+    reference = Cloud(xyz=xyz[:1500] + 0.01)
+    rep = collect(report_html.parent.parent, fused, "fused.las", 3000, reference=reference)
+    titles = [t for t, _ in rep.figures]
+    assert any(t.endswith("coloured by source") for t in titles)
+    assert any(t.endswith("coloured by distance to the reference") for t in titles)
+    for t, png in rep.figures:
+        if "coloured by" in t:
+            assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
