@@ -565,6 +565,7 @@ def _run_stage(
         log.info("stage %s: unchanged, using the cached result", planned.name)
         previous.status = "cached"
         return previous
+    _remove_leftovers(run_dir, planned.name)
     tmp_dir = run_dir / f".{planned.name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp_dir.mkdir()
     ctx = StageContext(
@@ -591,6 +592,15 @@ def _run_stage(
         "stage %s: done in %.2f s, peak %.0f MiB", planned.name, record.wall_s, record.peak_rss_mb
     )
     return record
+
+
+def _remove_leftovers(run_dir: Path, name: str) -> None:
+    """Remove the temporary folders of a run of stage ``name`` that was killed before it could
+    clean up (``.NAME.tmp-*``, ``.NAME.old-*``); they never hold the stage's current result."""
+    for pattern in (f".{name}.tmp-*", f".{name}.old-*"):
+        for stale in run_dir.glob(pattern):
+            log.info("removing %s left by an interrupted run", stale.name)
+            shutil.rmtree(stale, ignore_errors=True)
 
 
 def _make_record(

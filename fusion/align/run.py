@@ -95,6 +95,9 @@ def align_axes(
     check_estimate(src_p, est, min_confidence, min_wall_cells)
     png = plot_yaw_histogram(est, side / "yaw_histogram.png", title=src_p.name)
     yaw_json = side / "yaw.json"
+    if dst is not None and Path(dst).parent.resolve() == Path(side).resolve():
+        # Beside yaw.json (a stage's folder, written under a temporary name): relative.
+        report["output"] = Path(dst).name
     out = None
     if dst is not None:
         t0 = time.perf_counter()

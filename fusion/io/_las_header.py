@@ -15,6 +15,7 @@ from pathlib import Path
 from fusion.errors import InputError
 
 _VLR_HEADER_BYTES = 54
+_EVLR_HEADER_BYTES = 60
 # Minimum record length of each LAS point format (ASPRS LAS 1.4 R15, table per format).
 POINT_FORMAT_MIN_BYTES = {
     0: 20,
@@ -90,6 +91,7 @@ def read_raw_header(path: Path) -> RawLasHeader:
             scale = struct.unpack_from("<3d", head, 131)
             offset = struct.unpack_from("<3d", head, 155)
             point_count = legacy_count
+            evlr_start, evlr_count = 0, 0
             if (major, minor) >= (1, 4):
                 if len(head) < 375 or header_size < 375:
                     raise InputError(
@@ -99,6 +101,7 @@ def read_raw_header(path: Path) -> RawLasHeader:
                         expected="375 bytes",
                     )
                 (point_count,) = struct.unpack_from("<Q", head, 247)
+                evlr_start, evlr_count = struct.unpack_from("<QI", head, 235)
                 if point_count == 0:
                     point_count = legacy_count
             _check_vlrs(path, f, header_size, offset_to_points, vlr_count, size)
@@ -162,6 +165,11 @@ def read_raw_header(path: Path) -> RawLasHeader:
             )
     elif point_count > 0 and offset_to_points >= size:
         raise InputError(path, "compressed point data is missing", field="points")
+    elif point_count > 0:
+        _check_chunk_table(path, offset_to_points, point_count, size)
+    if evlr_count:
+        points_end = offset_to_points + (8 if compressed else point_count * record_length)
+        _check_evlrs(path, evlr_start, evlr_count, points_end, size)
     return RawLasHeader(
         version=(major, minor),
         header_size=header_size,
@@ -206,3 +214,72 @@ def _check_vlrs(
                 field=f"vlr[{i}].record_length",
                 expected="VLRs that end before the point data",
             )
+
+
+def _check_chunk_table(path: Path, offset_to_points: int, point_count: int, size: int) -> None:
+    """Check the LAZ chunk table's position and chunk count before lazrs reads it.
+
+    A garbage chunk count makes lazrs allocate without bound and abort the whole process
+    (not a catchable panic), so it is checked here: the table lies within the file after the
+    point data start, and there are no more chunks than points.
+    """
+    try:
+        with path.open("rb") as f:
+            f.seek(offset_to_points)
+            raw = f.read(8)
+            if len(raw) < 8:
+                raise InputError(path, "chunk table offset truncated", field="laz.chunk_table")
+            (table,) = struct.unpack("<q", raw)
+            if table == -1:  # written by a non-seeking writer: the offset is the last 8 bytes
+                f.seek(max(size - 8, 0))
+                (table,) = struct.unpack("<q", f.read(8).rjust(8, b"\0"))
+            if not offset_to_points + 8 <= table <= size - 8:
+                raise InputError(
+                    path,
+                    f"chunk table offset {table} is outside the compressed data",
+                    field="laz.chunk_table",
+                    expected=f"{offset_to_points + 8}..{size - 8}",
+                )
+            f.seek(table)
+            version, chunks = struct.unpack("<II", f.read(8))
+    except OSError as exc:
+        raise InputError(path, f"cannot read file: {exc.strerror or exc}") from exc
+    if version != 0 or chunks > point_count:
+        raise InputError(
+            path,
+            f"chunk table version {version} with {chunks} chunks for {point_count} points",
+            field="laz.chunk_table",
+            expected="version 0 and at most one chunk per point",
+        )
+
+
+def _check_evlrs(path: Path, start: int, count: int, points_end: int, size: int) -> None:
+    """Walk the LAS 1.4 extended VLR headers within the file (laspy trusts their count and
+    loops over a garbage one for as long as it says)."""
+    if not points_end <= start <= size or count * _EVLR_HEADER_BYTES > size - start:
+        raise InputError(
+            path,
+            f"{count} extended VLRs from byte {start} do not fit between the end of the point "
+            f"data ({points_end}) and the end of the file ({size})",
+            field="header.start_of_first_evlr",
+            expected="extended VLRs after the point data and within the file",
+        )
+    pos = start
+    try:
+        with path.open("rb") as f:
+            for i in range(count):
+                f.seek(pos)
+                raw = f.read(_EVLR_HEADER_BYTES)
+                if len(raw) < _EVLR_HEADER_BYTES:
+                    raise InputError(path, f"extended VLR {i} header truncated", field=f"evlr[{i}]")
+                (length,) = struct.unpack_from("<Q", raw, 20)
+                pos += _EVLR_HEADER_BYTES + length
+                if pos > size:
+                    raise InputError(
+                        path,
+                        f"extended VLR {i} ({length} bytes) runs past the end of the file",
+                        field=f"evlr[{i}].record_length",
+                        expected=f"at most {size - pos + length} bytes",
+                    )
+    except OSError as exc:
+        raise InputError(path, f"cannot read file: {exc.strerror or exc}") from exc
