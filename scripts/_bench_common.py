@@ -26,6 +26,12 @@ def run_measured(code: str, *, timeout_s: float = 3600) -> dict[str, Any]:
         "result['peak_rss_mb'] = _mon.peak_rss_mb\n"
         "print('@@RESULT@@' + json.dumps(result))\n"
     )
+    return run_wrapped(wrapper, timeout_s)
+
+
+def run_wrapped(wrapper: str, timeout_s: float) -> dict[str, Any]:
+    """Run Python source ``wrapper`` (which prints ``@@RESULT@@`` + JSON) in a fresh
+    interpreter in the repository; returns the parsed result."""
     proc = subprocess.run(
         [sys.executable, "-c", wrapper],
         capture_output=True,

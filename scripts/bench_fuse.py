@@ -32,15 +32,13 @@ Usage: .venv/bin/python scripts/bench_fuse.py [--sizes 5000000 30000000] [--voxe
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _bench_common import REPO, print_table, run_measured, write_json
+from _bench_common import REPO, print_table, run_measured, run_wrapped, write_json
 
 _PRELUDE = """
 import resource, time
@@ -70,18 +68,7 @@ def _run_plain(code: str, *, timeout_s: float = 3600) -> dict[str, Any]:
         + "\nresult['wall_s'] = time.perf_counter() - _t_proc\n"
         "print('@@RESULT@@' + json.dumps(result))\n"
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", wrapper],
-        capture_output=True,
-        text=True,
-        timeout=timeout_s,
-        cwd=REPO,
-        check=False,
-    )
-    for line in proc.stdout.splitlines():
-        if line.startswith("@@RESULT@@"):
-            return dict(json.loads(line[len("@@RESULT@@") :]))
-    raise RuntimeError(f"measurement failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
+    return run_wrapped(wrapper, timeout_s)
 
 
 REPEAT = 2
