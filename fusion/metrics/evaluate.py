@@ -125,17 +125,13 @@ def _registration_error(
     one), the translation measured at the true object centre."""
     import json
 
+    from fusion.clip.frames import load_transform
     from fusion.metrics.registration_error import transform_error
     from fusion.synth import load_truth
     from fusion.types import Sim3
 
     truth = load_truth(truth_path)
-    try:
-        T_est = Sim3.from_dict(json.loads(Path(registration).read_text())["T_target_source"])
-    except (OSError, ValueError, KeyError) as exc:
-        raise InputError(
-            registration, f"not a registration.json: {exc}", field="T_target_source"
-        ) from exc
+    T_est = load_transform(registration)  # a registration.json's T_target_source
     T_target_local = Sim3(1.0, np.eye(3), truth.lidar_offset)  # lidar_local → LAS file frame
     frame = "LiDAR file"
     if alignment is not None:

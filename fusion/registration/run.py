@@ -25,7 +25,6 @@ from fusion.registration.preprocess import (
     check_points,
     median_spacing,
     nn_distances,
-    query_workers,
     remove_outliers,
     subsample,
     voxel_downsample,
@@ -176,13 +175,10 @@ def structure_weights(xyz: F64, neighbours: int = 16) -> F64:
 
     Planes (floors, walls) fit equally well under many wrong alignments; corners, edges and
     curved detail do not, so scores weighted by this tell an alignment from its twins."""
-    k = min(neighbours, len(xyz))
-    _, idx = cKDTree(xyz).query(xyz, k=k, workers=query_workers(len(xyz) * k))
-    nb = xyz[idx]
-    nb = nb - nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nb, nb)
-    ev = np.linalg.eigvalsh(cov)
-    return np.asarray(ev[:, 0] / np.maximum(ev.sum(axis=1), 1e-300), dtype=np.float64)
+    from fusion.metrics.covariance import eigen_features
+
+    k = max(3, min(neighbours, len(xyz)))
+    return np.nan_to_num(eigen_features(xyz, k)["surface_variation"], nan=0.0)
 
 
 def _tight_fitness(
@@ -214,6 +210,7 @@ def _flips(source_in_target: F64, T: Sim3, angles_deg: list[float]) -> list[Sim3
 
 def _restarts(
     ps: PreparedCloud,
+    ps_sub: PreparedCloud,
     pt: PreparedCloud,
     T_best: Sim3,
     coarse: RegistrationResult | None,
@@ -222,8 +219,8 @@ def _restarts(
 ) -> list[tuple[float, Sim3, float]]:
     """The first fine step run again from the coarse step's distinct runner-ups (up to
     ``checks.restarts``) and from turns of the winner about the source's principal axes
-    by ``checks.flip_angles_deg`` (``checks.flip_restarts``): (fitness, T, scale of the
-    start) each."""
+    by ``checks.flip_angles_deg`` (``checks.flip_restarts``), on the subset ``ps_sub`` of
+    ``ps``: (fitness, T, scale of the start) each."""
     starts: list[Sim3] = []
     if coarse is not None:
         for alt in coarse.diagnostics.get("alternatives", [])[: cfg.checks.restarts]:
@@ -237,9 +234,6 @@ def _restarts(
         limit = min(int(first[0].model_dump()["max_iterations"]), cfg.checks.restart_iterations)
         first = [first[0].model_copy(update={"max_iterations": limit})]
     sub = cfg.model_copy(update={"fine": first})
-    ps_sub = PreparedCloud(
-        subsample(ps.xyz, cfg.checks.restart_points, seed), ps.spacing, ps.voxel, ps.points_in
-    )
     # Starts that do not even overlap the target as well as the winner (within the ICP's
     # capture range) cannot end better than it: skip them unrefined.
     reach = 4.0 * cfg.checks.inlier_distance * max(pt.voxel, T_best.scale * ps.voxel)
@@ -337,7 +331,7 @@ def register_clouds(
         subsample(ps.xyz, cfg.checks.restart_points, seed), ps.spacing, ps.voxel, ps.points_in
     )
     tries = [(_fitness(ps_sub, pt, T, cfg)[0], T, coarse_scale)]
-    tries += _restarts(ps, pt, T, coarse_result, cfg, seed)
+    tries += _restarts(ps, ps_sub, pt, T, coarse_result, cfg, seed)
     restart: dict[str, Any] | None = None
     if len(tries) > 1:
         best_f, best_T, start_scale = max(tries, key=lambda x: x[0])
