@@ -37,7 +37,10 @@ def _err(text: str) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from fusion.pipeline import execute, load_plan
 
-    plan = load_plan(args.config, args.set or [])
+    overrides = list(args.set or [])
+    if args.max_memory is not None:
+        overrides.append(f"executor.max_memory={args.max_memory}")
+    plan = load_plan(args.config, overrides)
     run_dir = Path(args.out) if args.out else Path("runs") / plan.config.name
     result = execute(plan, run_dir, force=args.force, progress=not args.quiet)
     for rec in result.records:
@@ -574,6 +577,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_set(p)
     p.add_argument("--out", help="run directory (default: runs/<name>)")
     p.add_argument("--force", action="store_true", help="recompute every stage, even if cached")
+    p.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        help="memory budget of chunked stages, e.g. 4GiB or 512MB (overrides "
+        "executor.max_memory): chunk sizes and tasks in flight are lowered to fit, and a stage "
+        "that cannot fit is refused before it starts (exit code 7)",
+    )
 
     pc = add("config", lambda a: 0, "Show or validate a config without running it.")
     csub = pc.add_subparsers(dest="config_command", metavar="ACTION", required=True)

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from fusion.errors import ConfigError
 
@@ -51,6 +51,26 @@ class ExecutorConfig(StrictModel):
     kernels), `forkserver` or `spawn` start clean interpreters (about 0.5 s)."""
     retries: int = Field(default=2, ge=0)
     """Extra tries of a chunk whose worker failed or died."""
+    max_memory: int | None = None
+    """Memory budget of a chunked stage (align_axes, clip, fuse), as bytes or a size such as
+    `4GiB` or `512MB`; `fusion run --max-memory` overrides it. Before a stage starts, its peak
+    is estimated as 256 MiB + what it holds whole (fuse: ~200 B a voxel, at most one per point;
+    clip: ~100 B a reference point) + (tasks in flight + 1) × chunk_points × bytes a point
+    (align ~100, clip ~400, fuse ~200) + 64 MiB a task in flight; its chunk_points (down to
+    50,000) and then max_in_flight (down to 1) are lowered until the estimate fits, and a
+    budget even that exceeds is refused (exit code 7) before the stage writes anything. The
+    values used are in the stage's `memory` metrics. Empty: no budget."""
+
+    @field_validator("max_memory", mode="before")
+    @classmethod
+    def _size(cls, v: object) -> object:
+        from fusion.memory import parse_bytes
+
+        if v is None or (isinstance(v, str) and v.strip().lower() in ("", "none")):
+            return None
+        if not isinstance(v, (int, float, str)):
+            raise ValueError(f"expected a size such as '4GiB' or '512MB', got {v!r}")
+        return parse_bytes(v)
 
 
 class StageConfig(StrictModel):
@@ -68,13 +88,21 @@ class RunConfig(StrictModel):
     """A whole run: its name, seed, executor and ordered stages."""
 
     name: str = Field(default="run", pattern=r"^[A-Za-z0-9_.-]+$")
-    """Run name; the run directory is `runs/<name>` unless `--out` is given."""
+    """Run name; the run directory is `runs/<name>` unless `--out` is given (letters, digits,
+    `_`, `.`, `-`; not only dots: `.` and `..` would name runs/ itself or its parent)."""
     seed: int = 0
     """Seed handed to every stage (random sampling, synthetic data)."""
     executor: ExecutorConfig = Field(default_factory=ExecutorConfig)
     """Executor for chunked work."""
     stages: dict[str, StageConfig] = Field(default_factory=dict)
     """Ordered mapping stage name → stage options. Stages run top to bottom."""
+
+    @field_validator("name")
+    @classmethod
+    def _not_only_dots(cls, v: str) -> str:
+        if set(v) == {"."}:
+            raise ValueError(f"a run name of only dots would put the run outside runs/, got {v!r}")
+        return v
 
 
 # --------------------------------------------------------------------------- YAML + overrides

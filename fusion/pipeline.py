@@ -46,6 +46,7 @@ from fusion.config import (
     validation_to_config_error,
 )
 from fusion.errors import ConfigError, StageFailed
+from fusion.memory import MemoryPlan
 from fusion.resources import ResourceMonitor
 from fusion.types import Sim3
 
@@ -110,6 +111,17 @@ class Stage(ABC):
     @abstractmethod
     def run(self, ctx: StageContext) -> StageResult:
         """Produce the declared outputs into ``ctx.out_dir``."""
+
+    def memory_plan(
+        self, config: StageConfig, inputs: Mapping[str, Path], executor: ExecutorConfig
+    ) -> MemoryPlan | None:
+        """The chunk size and tasks in flight this stage uses under ``executor.max_memory``
+        (see :mod:`fusion.memory`); None for a stage that is not chunked.
+
+        Raises:
+            ResourceError: the budget cannot be met, even with the smallest chunks.
+        """
+        return None
 
 
 STAGES: dict[str, type[Stage]] = {}
@@ -491,6 +503,7 @@ def execute(
         FusionError: from a stage (input, registration, ...); earlier complete stages stay.
     """
     run_dir = Path(run_dir)
+    _check_memory_up_front(plan)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(run_dir / RESOLVED_CONFIG, resolved_yaml(plan))
     hashes = HashCache(run_dir / ".hash_cache.json")
@@ -529,6 +542,19 @@ def execute(
         hashes.save()
         write_json_atomic(run_dir / MANIFEST, manifest)
     return RunResult(run_dir=run_dir, records=list(records.values()), manifest=manifest)
+
+
+def _check_memory_up_front(plan: Plan) -> None:
+    """Under a memory budget, plan every stage whose inputs are all existing files before the
+    run starts (stages reading earlier stages' artefacts plan when they start)."""
+    if plan.config.executor.max_memory is None:
+        return
+    for planned in plan.stages:
+        paths = [b.path for b in planned.bindings.values()]
+        if any(p is None or not p.exists() for p in paths):
+            continue
+        inputs = {name: b.path for name, b in planned.bindings.items() if b.path is not None}
+        planned.cls().memory_plan(planned.config, inputs, plan.config.executor)
 
 
 def _run_stage(

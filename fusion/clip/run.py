@@ -193,12 +193,15 @@ def clip_file(
         InputError: empty input, unreadable file, or no point inside the region.
     """
     from fusion.io import write_cloud
+    from fusion.resources import check_disk_space
 
     p, out = Path(path), Path(out_path)
     if not is_las(p):
         cloud = read_whole(p)
         mask = region.contains(cloud.xyz)
         _check_kept(p, int(mask.sum()), len(cloud))
+        # The kept points in the input's encoding at most (a subset of the input).
+        check_disk_space(out.parent, p.stat().st_size, what=f"writing {out}")
         write_cloud(out, cloud.select(mask))
         return ClipCounts(str(p), len(cloud), int(mask.sum()))
     from fusion.io.las import chunk_ranges, iter_las_chunks, las_info, writer_for_cloud
@@ -207,6 +210,9 @@ def clip_file(
     info = las_info(p)
     if info.point_count == 0:
         raise InputError(p, "the cloud has no points", expected="a non-empty cloud")
+    # At most every input record (a LAZ output is smaller; colour and attributes are kept).
+    need = info.point_count * info.point_record_length + info.offset_to_point_data
+    check_disk_space(out.parent, need, what=f"writing {out}")
     ranges = chunk_ranges(info.point_count, chunk_points)
     tasks = [(str(p), s, c, region) for s, c in ranges]
     ex = executor if executor is not None else LocalExecutor(workers=0)

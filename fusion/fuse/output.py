@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from fusion.errors import InputError
 from fusion.fuse.voxel import FusedVoxels
+from fusion.resources import check_disk_space
 from fusion.types import Cloud
 
 COLOUR_NONE, COLOUR_OWN, COLOUR_NEAREST, COLOUR_PROJECTION = 0, 1, 2, 3
@@ -60,6 +61,10 @@ def write_fused(
     if len(voxels) == 0:
         raise InputError(p, "the fused cloud would be empty", expected="points with weight > 0")
     suffix = p.suffix.lower()
+    probe = fused_cloud(voxels, names, colour_source, crs, slice(0, 1))
+    # A LAS point format 7 record (36 B) or PLY's xyz float64 + colour, plus the attributes.
+    per_point = 40 + sum(v.dtype.itemsize for v in probe.attributes.values())
+    check_disk_space(p.parent, len(voxels) * per_point + 65536, what=f"writing {p}")
     if suffix == ".ply":
         write_cloud(p, fused_cloud(voxels, names, colour_source, crs))
         return p
@@ -67,7 +72,6 @@ def write_fused(
         raise InputError(
             p, f"cannot write fused clouds as '{suffix}'", expected=".las, .laz or .ply"
         )
-    probe = fused_cloud(voxels, names, colour_source, crs, slice(0, 1))
     extra = {k: v.dtype for k, v in probe.attributes.items()}
     offset = np.floor(voxels.xyz.min(axis=0))
     with LasChunkWriter(

@@ -1,7 +1,8 @@
 """A strict reader of the LAS public header block and VLR headers, run before laspy.
 
 laspy trusts header counts (a garbage VLR count made it allocate tens of GB); this check reads
-only the fixed-size header and walks the VLR headers within their stated region, so a malformed
+only the fixed-size header and walks the VLR headers within their stated region (and, for LAZ,
+the laszip VLR, chunk table and chunk headers: :mod:`fusion.io._laz_header`), so a malformed
 file is refused in microseconds with an :class:`InputError` naming the field. It also gives the
 byte layout (offset to point data, record length) that chunked index-range reading needs.
 """
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fusion.errors import InputError
+from fusion.io._laz_header import check_laz, find_laszip_vlr
 
 _VLR_HEADER_BYTES = 54
 _EVLR_HEADER_BYTES = 60
@@ -104,7 +106,7 @@ def read_raw_header(path: Path) -> RawLasHeader:
                 evlr_start, evlr_count = struct.unpack_from("<QI", head, 235)
                 if point_count == 0:
                     point_count = legacy_count
-            _check_vlrs(path, f, header_size, offset_to_points, vlr_count, size)
+            vlrs = _check_vlrs(path, f, header_size, offset_to_points, vlr_count, size)
     except OSError as exc:
         raise InputError(path, f"cannot read file: {exc.strerror or exc}") from exc
     if major != 1 or minor > 4:
@@ -166,7 +168,15 @@ def read_raw_header(path: Path) -> RawLasHeader:
     elif point_count > 0 and offset_to_points >= size:
         raise InputError(path, "compressed point data is missing", field="points")
     elif point_count > 0:
-        _check_chunk_table(path, offset_to_points, point_count, size)
+        check_laz(
+            path,
+            find_laszip_vlr(path, vlrs, compressed),
+            point_format=fmt,
+            record_length=record_length,
+            offset_to_points=offset_to_points,
+            point_count=point_count,
+            size=size,
+        )
     if evlr_count:
         points_end = offset_to_points + (8 if compressed else point_count * record_length)
         _check_evlrs(path, evlr_start, evlr_count, points_end, size)
@@ -187,7 +197,9 @@ def read_raw_header(path: Path) -> RawLasHeader:
 
 def _check_vlrs(
     path: Path, f: object, header_size: int, offset_to_points: int, vlr_count: int, size: int
-) -> None:
+) -> list[tuple[bytes, int, int, int]]:
+    """Walk the VLR headers within their region; ``(user_id, record_id, data_offset, length)``
+    of each."""
     region = offset_to_points - header_size
     if vlr_count * _VLR_HEADER_BYTES > max(region, 0):
         raise InputError(
@@ -199,12 +211,14 @@ def _check_vlrs(
         )
     pos = header_size
     assert hasattr(f, "seek") and hasattr(f, "read")
+    found = []
     for i in range(vlr_count):
         f.seek(pos)
         raw = f.read(_VLR_HEADER_BYTES)
         if len(raw) < _VLR_HEADER_BYTES:
             raise InputError(path, f"VLR {i} header truncated", field=f"vlr[{i}]")
-        (length,) = struct.unpack_from("<H", raw, 20)
+        record_id, length = struct.unpack_from("<HH", raw, 18)
+        found.append((raw[2:18], record_id, pos + _VLR_HEADER_BYTES, length))
         pos += _VLR_HEADER_BYTES + length
         if pos > offset_to_points or pos > size:
             raise InputError(
@@ -214,43 +228,7 @@ def _check_vlrs(
                 field=f"vlr[{i}].record_length",
                 expected="VLRs that end before the point data",
             )
-
-
-def _check_chunk_table(path: Path, offset_to_points: int, point_count: int, size: int) -> None:
-    """Check the LAZ chunk table's position and chunk count before lazrs reads it.
-
-    A garbage chunk count makes lazrs allocate without bound and abort the whole process
-    (not a catchable panic), so it is checked here: the table lies within the file after the
-    point data start, and there are no more chunks than points.
-    """
-    try:
-        with path.open("rb") as f:
-            f.seek(offset_to_points)
-            raw = f.read(8)
-            if len(raw) < 8:
-                raise InputError(path, "chunk table offset truncated", field="laz.chunk_table")
-            (table,) = struct.unpack("<q", raw)
-            if table == -1:  # written by a non-seeking writer: the offset is the last 8 bytes
-                f.seek(max(size - 8, 0))
-                (table,) = struct.unpack("<q", f.read(8).rjust(8, b"\0"))
-            if not offset_to_points + 8 <= table <= size - 8:
-                raise InputError(
-                    path,
-                    f"chunk table offset {table} is outside the compressed data",
-                    field="laz.chunk_table",
-                    expected=f"{offset_to_points + 8}..{size - 8}",
-                )
-            f.seek(table)
-            version, chunks = struct.unpack("<II", f.read(8))
-    except OSError as exc:
-        raise InputError(path, f"cannot read file: {exc.strerror or exc}") from exc
-    if version != 0 or chunks > point_count:
-        raise InputError(
-            path,
-            f"chunk table version {version} with {chunks} chunks for {point_count} points",
-            field="laz.chunk_table",
-            expected="version 0 and at most one chunk per point",
-        )
+    return found
 
 
 def _check_evlrs(path: Path, start: int, count: int, points_end: int, size: int) -> None:

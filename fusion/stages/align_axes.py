@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from pathlib import Path
 from typing import ClassVar, Literal
 
 from pydantic import Field, field_validator
 
 from fusion.align import YawParams, align_axes
-from fusion.config import StageConfig
+from fusion.config import ExecutorConfig, StageConfig
+from fusion.memory import MemoryPlan, executor_for, plan_memory
 from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
@@ -72,10 +75,25 @@ class AlignAxesStage(Stage):
     outputs = ("lidar", "yaw", "yaw_histogram")
     summary = "rotate a LAS/LAZ scan onto the building's axes (chunked, bounded memory)"
 
+    def memory_plan(
+        self, config: StageConfig, inputs: Mapping[str, Path], executor: ExecutorConfig
+    ) -> MemoryPlan:
+        """Chunks of the scan (~100 B a point: records, keys, moments); the yaw histogram and
+        per-cell results it holds are small."""
+        assert isinstance(config, AlignAxesConfig)
+        return plan_memory(
+            self.type_name,
+            budget=executor.max_memory,
+            chunk_points=config.chunk_points,
+            max_in_flight=executor.max_in_flight,
+            bytes_per_point=100,
+        )
+
     def run(self, ctx: StageContext) -> StageResult:
         """Analyse, check the confidence, write the rotated cloud and yaw.json / the plot."""
         cfg = ctx.config
         assert isinstance(cfg, AlignAxesConfig)
+        memory = self.memory_plan(cfg, ctx.inputs, ctx.executor)
         src = ctx.inputs["lidar"]
         ext = src.suffix.lower() if cfg.output_format == "same" else f".{cfg.output_format}"
         dst = ctx.out_dir / f"aligned{ext}"
@@ -88,14 +106,14 @@ class AlignAxesStage(Stage):
             bin_deg=cfg.bin_deg,
             sample_step=cfg.sample_step,
         )
-        with make_executor(ctx.executor) as executor:
+        with make_executor(executor_for(ctx.executor, memory)) as executor:
             out = align_axes(
                 src,
                 dst,
                 ctx.out_dir,
                 executor,
                 params=params,
-                chunk_points=cfg.chunk_points,
+                chunk_points=memory.chunk_points,
                 min_confidence=cfg.min_confidence,
                 min_wall_cells=cfg.min_wall_cells,
                 pivot=cfg.pivot,
@@ -114,5 +132,6 @@ class AlignAxesStage(Stage):
                 else est.peak.second_angle_deg,
                 "points": est.points,
                 "analysis_points_per_s": est.points / t["analysis_wall"],
+                "memory": memory.to_dict(),
             },
         )

@@ -3,6 +3,7 @@ cloud) to the object, by a convex hull, the camera hull or the camera frustums."
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -10,7 +11,8 @@ from pydantic import Field
 
 from fusion.atomic import write_json_atomic
 from fusion.clip.regions import CameraHullConfig, CameraPlaneConfig, ConvexHullConfig
-from fusion.config import StageConfig
+from fusion.config import ExecutorConfig, StageConfig
+from fusion.memory import MemoryPlan, executor_for, plan_memory, whole_cloud_bytes
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
 ClipMethod = ConvexHullConfig | CameraHullConfig | CameraPlaneConfig
@@ -50,6 +52,21 @@ class ClipStage(Stage):
     outputs = ("clipped", "reference_clipped", "clip_report")
     summary = "crop the cloud and the reference to the object (convex hull, camera hull/planes)"
 
+    def memory_plan(
+        self, config: StageConfig, inputs: Mapping[str, Path], executor: ExecutorConfig
+    ) -> MemoryPlan:
+        """Chunks of the cloud (~400 B a point: the decoded chunk, its mask, the kept copy) and
+        the reference held whole (~100 B a point)."""
+        assert isinstance(config, ClipConfig)
+        return plan_memory(
+            self.type_name,
+            budget=executor.max_memory,
+            chunk_points=config.chunk_points,
+            max_in_flight=executor.max_in_flight,
+            bytes_per_point=400,
+            held_bytes=whole_cloud_bytes(Path(inputs["reference"])),
+        )
+
     def run(self, ctx: StageContext) -> StageResult:
         """Build the region, clip both clouds, write clip.json with kept/removed counts."""
         from fusion.clip import ClipInputs, build_region, clip_file, las_bounds, load_cameras
@@ -62,6 +79,7 @@ class ClipStage(Stage):
         cfg = ctx.config
         assert isinstance(cfg, ClipConfig)
         cloud_path, ref_path = ctx.inputs["cloud"], ctx.inputs["reference"]
+        memory = self.memory_plan(cfg, ctx.inputs, ctx.executor)
         registration = ctx.inputs.get("registration")
         reference = read_whole(ref_path)
         if cfg.map_reference:
@@ -92,9 +110,9 @@ class ClipStage(Stage):
         region = build_region(cfg.method, inputs)
         suffix = cfg.output_format or _same_format(cloud_path)
         clipped = ctx.out_dir / f"clipped.{suffix}"
-        with make_executor(ctx.executor) as ex:
+        with make_executor(executor_for(ctx.executor, memory)) as ex:
             counts = clip_file(
-                cloud_path, clipped, region, executor=ex, chunk_points=cfg.chunk_points
+                cloud_path, clipped, region, executor=ex, chunk_points=memory.chunk_points
             )
         ref_mask = region.contains(reference.xyz)
         inliers = inputs.diagnostics.get("reference_inliers")
@@ -122,6 +140,7 @@ class ClipStage(Stage):
                 "cloud_removed": counts.removed,
                 "reference_kept": report["reference"]["kept"],
                 "reference_removed": report["reference"]["removed"],
+                "memory": memory.to_dict(),
             },
         )
 

@@ -3,12 +3,15 @@ the LiDAR geometry (nearby photo points, or the photos with an occlusion test)."
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 from pydantic import Field
 
 from fusion.atomic import write_json_atomic
-from fusion.config import StageConfig, StrictModel
+from fusion.config import ExecutorConfig, StageConfig, StrictModel
+from fusion.memory import MemoryPlan, cloud_points, executor_for, plan_memory
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
 
@@ -93,6 +96,22 @@ class FuseStage(Stage):
     outputs = ("fused", "fuse_report")
     summary = "weighted voxel fusion of LiDAR + photo cloud, colour onto the LiDAR geometry"
 
+    def memory_plan(
+        self, config: StageConfig, inputs: Mapping[str, Path], executor: ExecutorConfig
+    ) -> MemoryPlan:
+        """Chunks of either cloud (~200 B a point: the chunk, its voxel keys and sums) and the
+        merged voxel table held whole (~200 B a voxel; at most one voxel per input point)."""
+        assert isinstance(config, FuseConfig)
+        points = sum(cloud_points(Path(inputs[k])) for k in ("lidar", "photo"))
+        return plan_memory(
+            self.type_name,
+            budget=executor.max_memory,
+            chunk_points=config.chunk_points,
+            max_in_flight=executor.max_in_flight,
+            bytes_per_point=200,
+            held_bytes=points * 200,
+        )
+
     def run(self, ctx: StageContext) -> StageResult:
         """Fuse, colour, write fused.<fmt> and fuse.json."""
         from fusion.clip.frames import load_cameras, load_transform
@@ -102,6 +121,7 @@ class FuseStage(Stage):
 
         cfg = ctx.config
         assert isinstance(cfg, FuseConfig)
+        memory = self.memory_plan(cfg, ctx.inputs, ctx.executor)
         registration = ctx.inputs.get("registration")
         T = None
         if cfg.map_photo:
@@ -116,14 +136,14 @@ class FuseStage(Stage):
             Source(ctx.inputs["lidar"], "lidar", cfg.lidar_weight, _pw(cfg.lidar_point_weight)),
             Source(ctx.inputs["photo"], "photo", cfg.photo_weight, _pw(cfg.photo_point_weight), T),
         ]
-        with make_executor(ctx.executor) as ex:
+        with make_executor(executor_for(ctx.executor, memory)) as ex:
             result = fuse_files(
                 sources,
                 cfg.voxel_size_m,
                 coarse_factor=cfg.coarse_factor,
                 dense_min_points=cfg.dense_min_points,
                 executor=ex,
-                chunk_points=cfg.chunk_points,
+                chunk_points=memory.chunk_points,
             )
         views = images = None
         if "cameras" in ctx.inputs:
@@ -156,6 +176,7 @@ class FuseStage(Stage):
         )
         report = fuse_summary(result, colour_source)
         report["photo_redundant_dropped"] = dropped
+        report["memory"] = memory.to_dict()
         rep = write_json_atomic(ctx.out_dir / "fuse.json", report)
         return StageResult(artefacts={"fused": out, "fuse_report": rep}, metrics=report)
 

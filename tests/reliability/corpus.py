@@ -8,6 +8,7 @@ friends as seeds for mutation.
 
 from __future__ import annotations
 
+import io
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,12 +47,14 @@ class Case:
         command: ``info``, ``convert``, ``align``, ``sfm``, ``frames``, ``run`` or ``validate``.
         make: writes the bad input into the given folder and returns its path.
         error: the FusionError subclass the command must raise (its exit code is expected).
+        field: the ``InputError.field`` the refusal must name, where the case pins one check.
     """
 
     name: str
     command: str
     make: Callable[[Path], Path]
     error: type[FusionError]
+    field: str | None = None
 
 
 def small_cloud(n: int = 200, seed: int = 0) -> Cloud:
@@ -160,6 +163,56 @@ def _laz_drop_laszip_vlr(b: bytes) -> bytes:
     at = b.find(b"laszip encoded")
     assert at > 0
     return patch(b, at, b"notzip encoded")
+
+
+def _laszip_vlr_data(b: bytes) -> int:
+    """Byte offset of the laszip VLR's payload (its header starts 2 bytes before the user id)."""
+    at = b.find(b"laszip encoded")
+    assert at > 0
+    return at - 2 + 54
+
+
+def _laszip(offset: int, fmt: str, value: int) -> Callable[[bytes], bytes]:
+    """Set a field of the laszip VLR payload (chunk size at 12, item count at 32, items from
+    34 as (type, size, version) u16 triples)."""
+    return lambda b: patch(b, _laszip_vlr_data(b) + offset, struct.pack(fmt, value))
+
+
+def _laz_layer_size(b: bytes) -> bytes:
+    """A garbage size of the first chunk's third layer (LAS 1.4 layered chunk: one raw point
+    record, a u32 point count, then one u32 size per layer)."""
+    record = struct.unpack_from("<H", b, RECORD_LENGTH)[0]
+    return patch(b, _u32(b, OFFSET_TO_POINTS) + 8 + record + 4 + 8, struct.pack("<I", 2**32 - 1))
+
+
+def _laz_table(
+    entries: Callable[[int], list[tuple[int, int]]], variable: bool = False
+) -> Callable[[bytes], bytes]:
+    """Re-encode the chunk table with ``entries(chunk_bytes)`` as its (points, bytes) entries;
+    with ``variable``, the laszip VLR is switched to variable-size chunks."""
+
+    def edit(b: bytes) -> bytes:
+        import lazrs
+
+        if variable:
+            b = _laszip(12, "<I", 0xFFFFFFFF)(b)
+        vlr_at = _laszip_vlr_data(b)
+        (count,) = struct.unpack_from("<H", b, vlr_at + 32)
+        vlr = lazrs.LazVlr(b[vlr_at : vlr_at + 34 + 6 * count])
+        start = _u32(b, OFFSET_TO_POINTS)
+        (table,) = struct.unpack_from("<q", b, start)
+        out = io.BytesIO()
+        lazrs.write_chunk_table(out, entries(table - start - 8), vlr)
+        return b[:table] + out.getvalue()
+
+    return edit
+
+
+def _laz_chunk_count(b: bytes) -> bytes:
+    """10^9 points and 10^6 chunks in 1 kB of compressed data."""
+    (table,) = struct.unpack_from("<q", b, _u32(b, OFFSET_TO_POINTS))
+    b = patch(b, POINT_COUNT_14, struct.pack("<Q", 10**9))
+    return patch(b, table + 4, struct.pack("<I", 10**6))
 
 
 def _ply_text(ascii: bool, edit: Callable[[bytes], bytes]) -> Callable[[Path], bytes]:
@@ -330,6 +383,83 @@ LAS_CASES = [
         "convert",
         _las("laz_novlr", _laz_drop_laszip_vlr, "laz"),
         InputError,
+        "vlr.laszip",
+    ),
+    Case(
+        "laz_layer_size_garbage",
+        "convert",
+        _las("laz_layer", _laz_layer_size, "laz"),
+        InputError,
+        "laz.chunk[0].layers",
+    ),
+    Case(
+        "laz_chunk_size_2e31",
+        "convert",
+        _las("laz_cs_big", _laszip(12, "<I", 2**31), "laz"),
+        InputError,
+        "laz.vlr.chunk_size",
+    ),
+    Case(
+        "laz_chunk_size_vs_chunk_count",
+        "info",
+        _las("laz_cs_1", _laszip(12, "<I", 1), "laz"),
+        InputError,
+        "laz.vlr.chunk_size",
+    ),
+    Case(
+        "laz_item_size_vs_record_length",
+        "convert",
+        _las("laz_item", _laszip(34 + 6 + 2, "<H", 8), "laz"),
+        InputError,
+        "laz.vlr.items",
+    ),
+    Case(
+        "laz_item_count_vs_vlr_length",
+        "info",
+        _las("laz_nitems", _laszip(32, "<H", 65535), "laz"),
+        InputError,
+        "laz.vlr.items",
+    ),
+    Case(
+        "laz_compressor_vs_point_format",
+        "convert",
+        _las("laz_comp", _laszip(0, "<H", 2), "laz"),
+        InputError,
+        "laz.vlr.compressor",
+    ),
+    Case(
+        "laz_chunk_count_vs_data",
+        "info",
+        _las("laz_nchunks", _laz_chunk_count, "laz"),
+        InputError,
+        "laz.chunk_table.number_of_chunks",
+    ),
+    Case(
+        "laz_chunk_bytes_past_data",
+        "convert",
+        _las("laz_cbytes", _laz_table(lambda n: [(0, n + 500)]), "laz"),
+        InputError,
+        "laz.chunk_table.byte_counts",
+    ),
+    Case(
+        "laz_variable_chunk_points_vs_header",
+        "convert",
+        _las("laz_vpoints", _laz_table(lambda n: [(199, n)], variable=True), "laz"),
+        InputError,
+        "laz.chunk_table.point_counts",
+    ),
+    Case(
+        "laz_variable_chunk_too_big",
+        "info",
+        _las(
+            "laz_vbig",
+            lambda b: _laz_table(lambda n: [(10**8, n)], variable=True)(
+                patch(b, POINT_COUNT_14, struct.pack("<Q", 10**8))
+            ),
+            "laz",
+        ),
+        InputError,
+        "laz.chunk_table.point_counts",
     ),
     Case(
         "las14_evlr_offset_past_end",
@@ -616,6 +746,18 @@ CONFIG_CASES = [
         "config_stage_name_absolute",
         "validate",
         _config("abs_stage", "stages:\n  /tmp/outside: {type: synth}\n"),
+        ConfigError,
+    ),
+    Case(
+        "config_run_name_only_dots",
+        "run",
+        _config("dots_name", "name: '..'\n" + _GOOD_STAGE),
+        ConfigError,
+    ),
+    Case(
+        "config_max_memory_not_a_size",
+        "validate",
+        _config("max_memory", "executor: {max_memory: lots}\n" + _GOOD_STAGE),
         ConfigError,
     ),
     Case("config_missing_file", "run", _missing("no_such_config.yaml"), ConfigError),

@@ -55,4 +55,6 @@ def test_bad_input_is_refused_cleanly(
         library_call(case, bad, out)
     assert type(info.value) is case.error, repr(info.value)
     assert bad.name in str(info.value)
+    if case.field is not None:
+        assert getattr(info.value, "field", None) == case.field, repr(info.value)
     assert list(out.rglob("*")) == []
