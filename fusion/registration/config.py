@@ -184,6 +184,10 @@ class RegistrationConfig(StrictModel):
     """Fine registrators run in order, e.g. `[{type: icp_point_to_point, with_scale: true},
     {type: gicp}]`; types: icp_point_to_point, icp_point_to_plane, gicp, small_gicp, cpd,
     cpd_probreg."""
+    fine_first_points: int | None = Field(default=1000, gt=10)
+    """With several fine steps, the first runs on a random subset of this many preprocessed
+    source points (it only brings the coarse alignment into the next step's range; the later
+    steps use every point). Null: every point."""
     checks: ChecksConfig = Field(default_factory=ChecksConfig)
     """Failure detection."""
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,16 +77,31 @@ class RegistrationOutcome:
     preprocess: dict[str, Any] = field(default_factory=dict)
 
 
+_COUNT_SAMPLE = 100_000
+"""Points a large cloud's voxel count is estimated on (see :func:`prepare_cloud`)."""
+
+
 def prepare_cloud(xyz: F64, cfg: PreprocessConfig, max_points: int, seed: int) -> PreparedCloud:
     """Voxel-downsample (N, 3) points at ``voxel_factor`` × their median spacing (dropping
     sparse voxels), cap the count, remove statistical outliers."""
     spacing = median_spacing(xyz, seed=seed)
     voxel = cfg.voxel_factor * spacing
     sparse = cfg.sparse_voxel_ratio
+    if len(xyz) > 2 * _COUNT_SAMPLE:
+        # The voxel that leaves about max_points, found on a random share of the points (the
+        # filled voxels of a surface go as 1 / voxel²; two rounds, from the share's own
+        # spacing), so that the whole cloud is voxelised once.
+        share = subsample(xyz, _COUNT_SAMPLE, seed)
+        trial = voxel * float(np.sqrt(len(xyz) / _COUNT_SAMPLE))
+        for _ in range(2):
+            filled = len(voxel_downsample(share, trial, sparse_ratio=sparse))
+            trial *= float(np.sqrt(filled / max_points))
+        voxel = max(voxel, trial)
     down = voxel_downsample(xyz, voxel, sparse_ratio=sparse)
-    if len(down) > max_points:  # coarser voxels keep the sampling even
+    if len(down) > 1.5 * max_points:  # coarser voxels keep the sampling even
         voxel *= float(np.sqrt(len(down) / max_points))
-        down = subsample(voxel_downsample(xyz, voxel, sparse_ratio=sparse), max_points, seed)
+        down = voxel_downsample(xyz, voxel, sparse_ratio=sparse)
+    down = subsample(down, max_points, seed)
     down = remove_outliers(down, neighbours=cfg.outlier_neighbours, std_ratio=cfg.outlier_std_ratio)
     return PreparedCloud(xyz=down, spacing=spacing, voxel=voxel, points_in=len(xyz))
 
@@ -227,7 +243,6 @@ def _restarts(
             starts.append(Sim3.from_matrix(np.asarray(alt["matrix"])))
     if cfg.checks.flip_restarts:
         starts += _flips(T_best.apply(ps.xyz), T_best, cfg.checks.flip_angles_deg)
-    out = []
     # A quick version of the first step on a subset: enough to tell right from flipped.
     first = cfg.fine[:1]
     if first and "max_iterations" in type(first[0]).model_fields:
@@ -242,11 +257,16 @@ def _restarts(
         return float(np.isfinite(nn_distances(T.apply(ps_sub.xyz), pt.tree, reach)).mean())
 
     least = cfg.checks.restart_screen * overlap(T_best)
-    for k, T0 in enumerate(starts):
-        if overlap(T0) < least:
-            continue
+    kept = [(k, T0) for k, T0 in enumerate(starts) if overlap(T0) >= least]
+
+    def refine(job: tuple[int, Sim3]) -> tuple[float, Sim3, float]:
+        k, T0 = job
         T_r = _quick_refine(ps_sub, pt, T0, sub, seed + 100 + k)
-        out.append((_fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale))
+        return _fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale
+
+    # Independent restarts on two threads (the KD-tree queries release the GIL).
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        out = list(pool.map(refine, kept))
     return out
 
 
@@ -265,6 +285,16 @@ def _quick_refine(
         else:
             T, _ = _fine_chain(ps, pt, T, cfg.model_copy(update={"fine": [section]}), seed + i)
     return T
+
+
+def _subset(ps: PreparedCloud, points: int, seed: int) -> PreparedCloud:
+    """``ps`` with at most ``points`` of its points (a random subset, fixed by ``seed``)."""
+    return PreparedCloud(subsample(ps.xyz, points, seed), ps.spacing, ps.voxel, ps.points_in)
+
+
+def _only(cfg: RegistrationConfig, steps: slice) -> RegistrationConfig:
+    """``cfg`` with the fine steps ``steps`` only."""
+    return cfg.model_copy(update={"fine": cfg.fine[steps]})
 
 
 def _distinct(a: Sim3, b: Sim3) -> bool:
@@ -295,7 +325,9 @@ def register_clouds(
         tgt = check_points(crop_roi(tgt, cfg.hints.roi), f"{target_name} (inside the ROI)")
     T_init = initial_from_hints(cfg.hints)
     # Work relative to each cloud's median so large georeferenced coordinates lose no precision.
-    c_s, c_t = np.median(src, axis=0), np.median(tgt, axis=0)
+    # (A median of 100k points is as good a reference as that of all of them.)
+    c_s = np.median(subsample(src, _COUNT_SAMPLE, seed), axis=0)
+    c_t = np.median(subsample(tgt, _COUNT_SAMPLE, seed), axis=0)
     to_src = Sim3(1.0, np.eye(3), -c_s)
     to_tgt = Sim3(1.0, np.eye(3), -c_t)
     t0 = time.perf_counter()
@@ -316,20 +348,28 @@ def register_clouds(
     coarse_scale = T.scale
     # The fine steps see the target near the source only, at its own resolution.
     t0 = time.perf_counter()
-    tgt_c = to_tgt.apply(tgt)
     moved = T.apply(ps.xyz)
     margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
-    near = _near(tgt_c, moved, margin)
-    if len(near) < 0.7 * len(tgt_c):  # worth a finer preparation of the part that matters
+    # Worth a finer preparation of the part that matters? (Judged on the prepared points.)
+    if len(_near(pt.xyz, moved, margin)) < 0.7 * len(pt.xyz):
+        near = _near(to_tgt.apply(tgt), moved, margin)
         pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
         check_points(pt.xyz, f"{target_name} (near the coarse alignment)")
         steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
-    T, fine_steps = _fine_chain(ps, pt, T, cfg, seed)
+    if cfg.fine_first_points is not None and len(cfg.fine) > 1:
+        # The first of several fine steps only brings the coarse alignment into the next
+        # one's range: a subset of the source does that (the last steps use every point).
+        ps_first = _subset(ps, cfg.fine_first_points, seed)
+        T, fine_steps = _fine_chain(ps_first, pt, T, _only(cfg, slice(0, 1)), seed)
+        T, more = _fine_chain(ps, pt, T, _only(cfg, slice(1, None)), seed + 1)
+        fine_steps += [
+            {**more[i], "step": f"fine[{i + 1}]:{cfg.fine[i + 1].type}"} for i in range(len(more))
+        ]
+    else:
+        T, fine_steps = _fine_chain(ps, pt, T, cfg, seed)
     steps += fine_steps
     t0 = time.perf_counter()
-    ps_sub = PreparedCloud(
-        subsample(ps.xyz, cfg.checks.restart_points, seed), ps.spacing, ps.voxel, ps.points_in
-    )
+    ps_sub = _subset(ps, cfg.checks.restart_points, seed)
     tries = [(_fitness(ps_sub, pt, T, cfg)[0], T, coarse_scale)]
     tries += _restarts(ps, ps_sub, pt, T, coarse_result, cfg, seed)
     restart: dict[str, Any] | None = None
@@ -338,7 +378,7 @@ def register_clouds(
         if best_T is not T:  # a restart won: finish it with the rest of the chain
             log.info("a restart fits better (%.3f > %.3f); taking it", best_f, tries[0][0])
             coarse_scale = start_scale  # the scale check compares with where it started
-            T, _ = _fine_chain(ps, pt, best_T, cfg.model_copy(update={"fine": cfg.fine[1:]}), seed)
+            T, _ = _fine_chain(ps, pt, best_T, _only(cfg, slice(1, None)), seed)
         others = sorted((t for t in tries if _distinct(t[1], T)), key=lambda x: -x[0])
         steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
         if others and others[0][0] >= cfg.checks.max_rival_fitness * best_f:
