@@ -129,3 +129,19 @@ def test_a_few_steps_reduce_the_loss_on_a_fixed_batch(name: str) -> None:
     with torch.no_grad():
         last = loss().item()
     assert np.isfinite(first) and last < 0.8 * first, (first, last)
+
+
+@pytest.mark.parametrize("spread", [3.0, 300.0, 60000.0])
+def test_fast_sinkhorn_matches_the_log_space_one(spread: float) -> None:
+    """Inference runs Sinkhorn as a scaling of the linear kernel; trained networks reach
+    affinities of 10⁴ and more (β·α), where an unshifted kernel overflows."""
+    from fusion.registration.learned.models import sinkhorn
+
+    torch.manual_seed(0)
+    log_a = (torch.rand(2, 300, 280) - 0.3) * spread
+    with torch.enable_grad():
+        slow = sinkhorn(log_a.clone().requires_grad_(), 5).detach()
+    with torch.no_grad():
+        fast = sinkhorn(log_a.clone(), 5)
+    assert torch.isfinite(fast).all()
+    assert torch.allclose(fast, slow, atol=1e-4), (fast - slow).abs().max()

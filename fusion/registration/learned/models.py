@@ -130,7 +130,8 @@ class DeepGMR(nn.Module):
     def logits(self, x: Tensor) -> Tensor:
         """(B, N, J) assignment logits of the points ``x`` (B, N, 3)."""
         k = self.hp.neighbours
-        idx, idx2 = knn(x, k), knn(x, 3 * k)
+        idx2 = knn(x, 3 * k)  # nearest first: its first k are the k nearest
+        idx = idx2[..., :k]
         with torch.no_grad():
             ev, n = local_shape(x, idx)
             ev2, n2 = local_shape(x, idx2)
@@ -157,12 +158,21 @@ class DeepGMR(nn.Module):
         f0, f1 = standardise(f0, (1,)), standardise(f1, (1, 2))
         h = self.fuse(torch.cat([self.point_in(f0), self.local(f1).max(dim=2).values], -1))
         h = standardise(h, (1,))
-        hq = gather(h, idx2)
-        e = self.edge(torch.cat([h[:, :, None].expand_as(hq), hq - h[:, :, None]], -1))
-        e = standardise(e.max(dim=2).values, (1,))
+        e = standardise(self._edge_max(h, idx2), (1,))
         h2 = self.point(torch.cat([h, e], -1))
         g = h2.max(dim=1).values[:, None].expand_as(h2)
         return self.head(torch.cat([h, e, g], dim=-1))
+
+    def _edge_max(self, h: Tensor, idx: Tensor) -> Tensor:
+        """max over neighbours j of ReLU(W [h_i, h_j − h_i] + b), the edge convolution, as
+        ReLU((W₁ − W₂) h_i + b + max_j W₂ h_j) (exact: one linear layer, and ReLU commutes
+        with the max), without the (N, k, 2·width) edge tensor."""
+        lin = self.edge[0]
+        assert isinstance(lin, nn.Linear)
+        w1, w2 = lin.weight[:, : h.shape[-1]], lin.weight[:, h.shape[-1] :]
+        own = F.linear(h, w1 - w2, lin.bias)
+        others = gather(F.linear(h, w2), idx).max(dim=2).values
+        return F.relu(own + others)
 
     @staticmethod
     def mixture(x: Tensor, gamma: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -234,13 +244,36 @@ def pca_normals(x: Tensor, idx: Tensor) -> Tensor:
 
 
 def sinkhorn(log_a: Tensor, iterations: int) -> Tensor:
-    """Approximately doubly stochastic (B, N, M) matrix in log space from affinities
-    ``log_a`` (B, N, M), with a slack row and column that absorb outliers."""
-    x = F.pad(log_a, (0, 1, 0, 1), value=0.0)
-    for _ in range(iterations):  # rows, then columns; the slack row / column stay as they are
-        x = x - F.pad(x[:, :-1].logsumexp(2, keepdim=True), (0, 0, 0, 1))
-        x = x - F.pad(x[:, :, :-1].logsumexp(1, keepdim=True), (0, 1))
-    return x[:, :-1, :-1]
+    """Approximately doubly stochastic (B, N, M) matrix from affinities ``log_a`` (B, N, M),
+    with a slack row and column that absorb outliers (rows, then columns, normalised in turn;
+    the slack row / column are not).
+
+    With gradients it runs in log space (stable gradients); without, as the equivalent
+    Sinkhorn-Knopp scaling ``P = diag(u) K diag(v)`` of the linear kernel ``K = exp(log_a)``
+    (two matrix-vector products an iteration instead of two passes over the matrix: several
+    times faster on the CPU), overwriting ``log_a``. Each row is shifted by its largest
+    affinity ``c_i`` so nothing overflows; its scale absorbs the shift.
+    """
+    if torch.is_grad_enabled():
+        x = F.pad(log_a, (0, 1, 0, 1), value=0.0)
+        for _ in range(iterations):
+            x = x - F.pad(x[:, :-1].logsumexp(2, keepdim=True), (0, 0, 0, 1))
+            x = x - F.pad(x[:, :, :-1].logsumexp(1, keepdim=True), (0, 1))
+        return x[:, :-1, :-1].exp()
+    # With E = K e^{-c_i} and ũ_i = u_i e^{c_i}: a row's sum is e^{c_i} ((E v)_i + e^{-c_i})
+    # (the slack column: ones, scale 1) and a column's (Eᵀ ũ)_j + 1 (the slack row).
+    c = log_a.amax(dim=2, keepdim=True)
+    slack = torch.exp((-c[..., 0]).clamp(max=80.0))
+    # In place: each (N, M) temporary costs more than the arithmetic. Exponents below −80
+    # are raised to it: e^−80 is nothing next to the row's 1, and subnormal floats (e^−88
+    # and less) make every later product on them many times slower.
+    E = log_a.sub_(c).clamp_(min=-80.0).exp_()
+    v = E.new_ones(E.shape[0], E.shape[2])
+    u = slack
+    for _ in range(iterations):
+        u = 1.0 / ((E @ v[..., None])[..., 0] + slack)
+        v = 1.0 / ((u[:, None] @ E)[:, 0] + 1.0)
+    return E.mul_(u[..., None]).mul_(v[:, None])
 
 
 class RPMNet(nn.Module):
@@ -308,10 +341,12 @@ class RPMNet(nn.Module):
             ns_i = ns @ R.transpose(1, 2)
             fs = self.features(xs_i, ns_i, idx_s)
             beta, alpha = self.anneal(xs_i, xt)
-            dist = torch.cdist(fs, ft) ** 2
-            perm = sinkhorn(
-                -beta[:, None, None] * (dist - alpha[:, None, None]), self.hp.sinkhorn_iterations
-            ).exp()
+            b_, a_ = beta[:, None, None], alpha[:, None, None]
+            if torch.is_grad_enabled():
+                log_a = -b_ * (torch.cdist(fs, ft) ** 2 - a_)
+            else:  # the same, without (N, M) temporaries
+                log_a = torch.cdist(fs, ft).square_().sub_(a_).mul_(-b_)
+            perm = sinkhorn(log_a, self.hp.sinkhorn_iterations)
             w = perm.sum(2)
             y = perm @ xt / (w[..., None] + _EPS)
             s, R, t = weighted_similarity(xs, y, w)
