@@ -1,11 +1,11 @@
 # Training of the RPM-Net-style registrator (scripts/train_learned.py --model rpmnet).
-# Defaults fit a 2-core CPU in 14 minutes; every key is documented in
+# Defaults fit a 2-core CPU in 13.5 minutes; every key is documented in
 # fusion/registration/learned/train_config.py (unknown keys are errors).
 model: rpmnet
 seed: 0
 batch_size: 8
 learning_rate: 0.001
-time_budget_s: 840
+time_budget_s: 800
 max_steps: 100000
 threads: 2
 val_pairs: 48
@@ -14,11 +14,11 @@ val_every: 50
 device: cpu
 out_dir: runs/train/rpmnet
 hparams:
-  neighbours: 16
-  width: 64
+  neighbours: 12
+  width: 48
   points: 512
   train_iterations: 2
-  iterations: 5
+  iterations: 4
   sinkhorn_iterations: 5
 data:
   min_overlap: 0.6

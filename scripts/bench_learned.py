@@ -9,7 +9,8 @@ to 3, scale 0.2-5. Each method chain runs on the same pairs from the identity (i
 point-to-point with scale; icp_plane: point-to-plane with scale; resolution 1.5 × the
 target's median spacing). Errors: rotation (deg), translation at the source centroid (share
 of the object's size), scale (share); success: rot < 1°, trans < 1 %, scale < 1 %.
-Writes bench_out/bench_learned.json.
+Then each network alone on as many pairs with rotations up to 45° (RPM-Net's regime), and
+each network's time on 1,024 points per cloud. Writes bench_out/bench_learned.json.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pairs", type=int, default=30)
     ap.add_argument("--seed", type=int, default=20000)
     ap.add_argument("--methods", nargs="*", default=list(METHODS))
+    ap.add_argument("--repeats", type=int, default=20, help="runs of the inference timing")
     ap.add_argument("--out", type=Path, default=REPO / "bench_out" / "bench_learned.json")
     args = ap.parse_args(argv)
 
@@ -124,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
             ("network_mean_s", "network (s)", ".3f"),
         ],
     )
+    moderate = moderate_rotations(args.pairs, args.seed + 1)
+    speed = inference_times(pairs[0], args.repeats)
     write_json(
         args.out,
         {
@@ -131,10 +135,97 @@ def main(argv: list[str] | None = None) -> int:
             "seed": args.seed,
             "summary": rows,
             "per_pair": per_pair,
+            "moderate_rotations": moderate,
+            "inference_1024": speed,
             "torch_threads": torch.get_num_threads(),
         },
     )
     return 0
+
+
+def moderate_rotations(n: int, seed: int) -> list[dict[str, Any]]:
+    """Each network alone on ``n`` held-out pairs with rotations up to 45° (RPM-Net's regime):
+    median rotation error and share under 3° / 5°; prints a table."""
+    from fusion.registration import build_registrator
+    from fusion.registration.learned.data import PairSpec, held_out_pairs
+    from fusion.types import Sim3
+
+    pairs = held_out_pairs(n, PairSpec(sample_points=(3000, 6000), max_rotation_deg=45.0), seed)
+    rows = []
+    for name in ("deepgmr", "rpmnet"):
+        reg = build_registrator({"type": name})
+        rot = np.array(
+            [
+                (
+                    reg.register(
+                        p.source, p.target, Sim3.identity(), seed=i
+                    ).T_target_source.inverse()
+                    @ p.T_target_source
+                ).rotation_angle_deg()
+                for i, p in enumerate(pairs)
+            ]
+        )
+        rows.append(
+            {
+                "method": name,
+                "rot_median_deg": float(np.median(rot)),
+                "rot_lt3": float(np.mean(rot < 3.0)),
+                "rot_lt5": float(np.mean(rot < 5.0)),
+            }
+        )
+    print(f"\n{n} held-out pairs with rotations up to 45° (seed {seed}), network alone\n")
+    print_table(
+        rows,
+        [
+            ("method", "method", "s"),
+            ("rot_median_deg", "rot med (°)", ".2f"),
+            ("rot_lt3", "rot<3°", ".0%"),
+            ("rot_lt5", "rot<5°", ".0%"),
+        ],
+    )
+    return rows
+
+
+def inference_times(pair: Any, repeats: int) -> list[dict[str, Any]]:
+    """Network time of each model on 1,024 normalised points per cloud (after 10 warm-up
+    runs): median and minimum of ``repeats`` runs, in ms; prints a table."""
+    from fusion.registration import build_registrator
+    from fusion.registration.learned.common import normalise, pick_points
+
+    rng = np.random.default_rng(0)
+    xs, _ = normalise(pick_points(pair.source, 1024, rng))
+    xt, _ = normalise(pick_points(pair.target, 1024, rng))
+    rows = []
+    for name in ("deepgmr", "rpmnet"):
+        reg = build_registrator({"type": name})
+        for _ in range(10):  # steady state: allocator and thread pool warmed up
+            reg.estimate(xs, xt)  # type: ignore[attr-defined]
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            reg.estimate(xs, xt)  # type: ignore[attr-defined]
+            times.append(1000 * (time.perf_counter() - t0))
+        hp = reg.hparams  # type: ignore[attr-defined]
+        rows.append(
+            {
+                "method": name,
+                "points": 1024,
+                "iterations": hp.get("iterations", 1),
+                "median_ms": float(np.median(times)),
+                "min_ms": float(np.min(times)),
+            }
+        )
+    print("\ninference, 1,024 points per cloud (network only)\n")
+    print_table(
+        rows,
+        [
+            ("method", "method", "s"),
+            ("iterations", "iterations", "d"),
+            ("median_ms", "median (ms)", ".1f"),
+            ("min_ms", "min (ms)", ".1f"),
+        ],
+    )
+    return rows
 
 
 if __name__ == "__main__":

@@ -4,8 +4,8 @@ learning_rate: 0.001
 weight_decay: 0.0
 grad_clip: 1.0
 max_steps: 100000
-time_budget_s: 780.0
-threads: 1
+time_budget_s: 800.0
+threads: 2
 val_pairs: 48
 val_seed: 10001
 val_every: 50
@@ -14,11 +14,11 @@ out_dir: runs/train/rpmnet
 model: rpmnet
 hparams:
   model: rpmnet
-  neighbours: 16
-  width: 64
+  neighbours: 12
+  width: 48
   points: 512
   train_iterations: 2
-  iterations: 5
+  iterations: 4
   sinkhorn_iterations: 5
 data:
   min_overlap: 0.6

@@ -131,5 +131,5 @@ SEEDS = {"deepgmr": 30003, "rpmnet": 30004}
 """Held-out pairs (seeds neither training nor validation draws)."""
 ALONE = {"deepgmr": (25.0, 0.12, 0.06), "rpmnet": (3.0, 0.06, 0.03)}
 """Limits (rotation deg, scale share, translation share of the object size) of the network
-alone: the errors measured on these pairs (deepgmr 17.4°, 7.7 %, 3.3 %; rpmnet 0.87°,
-3.3 %, 1.2 %) with a margin: a coarse result that the refinement then has to fix."""
+alone: the errors measured on these pairs (deepgmr 17.4°, 7.7 %, 3.3 %; rpmnet 0.55°,
+3.5 %, 1.1 %) with a margin: a coarse result that the refinement then has to fix."""

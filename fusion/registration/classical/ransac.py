@@ -83,10 +83,7 @@ class RansacFpfhConfig(_FeatureConfig):
 
     type: Literal["ransac_fpfh"] = "ransac_fpfh"
     """`ransac_fpfh`."""
-    hypothesis_step: float = Field(default=1.8, gt=1)
-    """Ratio between successive scale hypotheses (coarser than FGR's: the similarity
-    consensus corrects a scale up to √1.8 off, measured over the density sweep)."""
-    max_iterations: int = Field(default=3_000, gt=0)
+    max_iterations: int = Field(default=6_000, gt=0)
     """RANSAC iterations per scale hypothesis."""
     confidence: float = Field(default=0.999, gt=0, lt=1)
     """RANSAC stops early at this confidence."""
