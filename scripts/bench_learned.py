@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(2)
     pairs = held_out_pairs(args.pairs, PairSpec(sample_points=(3000, 6000)), args.seed)
+    # First, before Open3D's thread pool (RANSAC, normals) has run: its idle threads spin for
+    # a while after each parallel region and would be timed along with the networks.
+    speed = inference_times(pairs[0], args.repeats)
     rows, per_pair = [], {}
     for name in args.methods:
         chain = [build_registrator(c) for c in METHODS[name]]
@@ -127,7 +130,6 @@ def main(argv: list[str] | None = None) -> int:
         ],
     )
     moderate = moderate_rotations(args.pairs, args.seed + 1)
-    speed = inference_times(pairs[0], args.repeats)
     write_json(
         args.out,
         {
