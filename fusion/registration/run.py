@@ -157,15 +157,27 @@ def _near(target: F64, source_in_target: F64, margin: float) -> F64:
 
 
 def _fine_chain(
-    ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, seed: int
+    ps: PreparedCloud,
+    pt: PreparedCloud,
+    T: Sim3,
+    cfg: RegistrationConfig,
+    seed: int,
+    *,
+    first_points: int | None = None,
 ) -> tuple[Sim3, list[dict[str, Any]]]:
-    """Run the fine registrators in order from ``T`` (centred frames); returns T and steps."""
+    """Run the fine registrators in order from ``T`` (centred frames); returns T and steps.
+
+    With ``first_points`` and several steps, the first runs on a random subset of that many
+    source points: it only brings the coarse alignment into the next step's range."""
     steps = []
     for i, section in enumerate(cfg.fine):
-        resolution = max(pt.voxel, T.scale * ps.voxel)
-        tgt_near = _near(pt.xyz, T.apply(ps.xyz), 10 * resolution)
+        src = ps
+        if i == 0 and first_points is not None and len(cfg.fine) > 1:
+            src = _subset(ps, first_points, seed)
+        resolution = max(pt.voxel, T.scale * src.voxel)
+        tgt_near = _near(pt.xyz, T.apply(src.xyz), 10 * resolution)
         res = build_registrator(section).register(
-            ps.xyz, tgt_near, T, resolution=resolution, seed=seed + i
+            src.xyz, tgt_near, T, resolution=resolution, seed=seed + i
         )
         steps.append(_step_record(f"fine[{i}]:{section.type}", res))
         T = res.T_target_source
@@ -292,11 +304,6 @@ def _subset(ps: PreparedCloud, points: int, seed: int) -> PreparedCloud:
     return PreparedCloud(subsample(ps.xyz, points, seed), ps.spacing, ps.voxel, ps.points_in)
 
 
-def _only(cfg: RegistrationConfig, steps: slice) -> RegistrationConfig:
-    """``cfg`` with the fine steps ``steps`` only."""
-    return cfg.model_copy(update={"fine": cfg.fine[steps]})
-
-
 def _distinct(a: Sim3, b: Sim3) -> bool:
     """Whether two alignments differ by more than 2° or 2 % in scale."""
     return (a.inverse() @ b).rotation_angle_deg() > 2.0 or abs(np.log(a.scale / b.scale)) > 0.02
@@ -356,17 +363,7 @@ def register_clouds(
         pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
         check_points(pt.xyz, f"{target_name} (near the coarse alignment)")
         steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
-    if cfg.fine_first_points is not None and len(cfg.fine) > 1:
-        # The first of several fine steps only brings the coarse alignment into the next
-        # one's range: a subset of the source does that (the last steps use every point).
-        ps_first = _subset(ps, cfg.fine_first_points, seed)
-        T, fine_steps = _fine_chain(ps_first, pt, T, _only(cfg, slice(0, 1)), seed)
-        T, more = _fine_chain(ps, pt, T, _only(cfg, slice(1, None)), seed + 1)
-        fine_steps += [
-            {**more[i], "step": f"fine[{i + 1}]:{cfg.fine[i + 1].type}"} for i in range(len(more))
-        ]
-    else:
-        T, fine_steps = _fine_chain(ps, pt, T, cfg, seed)
+    T, fine_steps = _fine_chain(ps, pt, T, cfg, seed, first_points=cfg.fine_first_points)
     steps += fine_steps
     t0 = time.perf_counter()
     ps_sub = _subset(ps, cfg.checks.restart_points, seed)
@@ -378,7 +375,7 @@ def register_clouds(
         if best_T is not T:  # a restart won: finish it with the rest of the chain
             log.info("a restart fits better (%.3f > %.3f); taking it", best_f, tries[0][0])
             coarse_scale = start_scale  # the scale check compares with where it started
-            T, _ = _fine_chain(ps, pt, best_T, _only(cfg, slice(1, None)), seed)
+            T, _ = _fine_chain(ps, pt, best_T, cfg.model_copy(update={"fine": cfg.fine[1:]}), seed)
         others = sorted((t for t in tries if _distinct(t[1], T)), key=lambda x: -x[0])
         steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
         if others and others[0][0] >= cfg.checks.max_rival_fitness * best_f:
@@ -391,7 +388,9 @@ def register_clouds(
             f_r = _tight_fitness(ps_sub, pt, T_r, cfg, weights)
             if f_r > f_best:  # the rival wins: finish it on every source point
                 log.info("the refined rival fits better (%.3f > %.3f); taking it", f_r, f_best)
-                T_r_all, _ = _fine_chain(ps, pt, T_r, cfg, seed + 300)
+                T_r_all, _ = _fine_chain(
+                    ps, pt, T_r, cfg, seed + 300, first_points=cfg.fine_first_points
+                )
                 T, T_r, f_best, f_r = T_r_all, T, f_r, f_best
                 coarse_scale = others[0][2]
             steps.append({"step": "rival refined", "time_s": time.perf_counter() - t0})
