@@ -69,8 +69,11 @@ class ExecutorConfig(StrictModel):
         if v is None or (isinstance(v, str) and v.strip().lower() in ("", "none")):
             return None
         if not isinstance(v, (int, float, str)):
-            raise ValueError(f"expected a size such as '4GiB' or '512MB', got {v!r}")
-        return parse_bytes(v)
+            raise ValueError("expected a size such as '4GiB' or '512MB'")
+        try:
+            return parse_bytes(v)
+        except ValueError as exc:  # the error report adds the value itself
+            raise ValueError(str(exc).split(", got ")[0]) from None
 
 
 class StageConfig(StrictModel):

@@ -30,6 +30,8 @@ BASE_BYTES = 256 * MiB
 """The main process: interpreter, numpy, laspy, open3d and friends."""
 WORKER_BYTES = 64 * MiB
 """One worker process beyond its chunk (forked: most pages are shared with the main one)."""
+MIN_BYTES_PER_POINT = 100
+"""The least bytes a point of any chunked stage (align); the floor of :func:`check_floor`."""
 MIN_CHUNK_POINTS = 50_000
 """Chunks are not made smaller than this (or the configured size, if smaller) to fit."""
 
@@ -141,6 +143,23 @@ def plan_memory(
         f"chunk, 1 task in flight, {held_bytes / MiB:,.0f} MiB held whole, "
         f"{BASE_BYTES / MiB:,.0f} MiB for the process) but the memory budget "
         f"(executor.max_memory / --max-memory) is {budget / MiB:,.0f} MiB"
+    )
+
+
+def check_floor(stage: str, budget: int) -> None:
+    """Refuse a budget below what any chunked stage needs whatever its input (one task in
+    flight on the smallest chunks at the smallest bytes a point, nothing held whole): checked
+    before a run starts, for stages whose inputs do not exist yet.
+
+    Raises:
+        ResourceError: ``budget`` is below that floor.
+    """
+    plan_memory(
+        stage,
+        budget=budget,
+        chunk_points=MIN_CHUNK_POINTS,
+        max_in_flight=1,
+        bytes_per_point=MIN_BYTES_PER_POINT,
     )
 
 

@@ -46,7 +46,7 @@ from fusion.config import (
     validation_to_config_error,
 )
 from fusion.errors import ConfigError, StageFailed
-from fusion.memory import MemoryPlan
+from fusion.memory import MemoryPlan, check_floor
 from fusion.resources import ResourceMonitor
 from fusion.types import Sim3
 
@@ -545,13 +545,18 @@ def execute(
 
 
 def _check_memory_up_front(plan: Plan) -> None:
-    """Under a memory budget, plan every stage whose inputs are all existing files before the
-    run starts (stages reading earlier stages' artefacts plan when they start)."""
-    if plan.config.executor.max_memory is None:
+    """Under a memory budget, plan every chunked stage whose inputs are all existing files
+    before the run starts; one that reads earlier stages' artefacts plans when it starts, but
+    the least any chunked stage needs is checked now (before hours of earlier stages)."""
+    budget = plan.config.executor.max_memory
+    if budget is None:
         return
     for planned in plan.stages:
+        if planned.cls.memory_plan is Stage.memory_plan:
+            continue  # not a chunked stage
         paths = [b.path for b in planned.bindings.values()]
         if any(p is None or not p.exists() for p in paths):
+            check_floor(planned.cls.type_name, budget)
             continue
         inputs = {name: b.path for name, b in planned.bindings.items() if b.path is not None}
         planned.cls().memory_plan(planned.config, inputs, plan.config.executor)

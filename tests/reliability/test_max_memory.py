@@ -120,3 +120,20 @@ def test_impossible_budget_fails_before_start(
     assert code == ResourceError.exit_code == 7
     assert "align_axes needs about" in err and "100 MiB" in err
     assert not out.exists()  # nothing written: not even the run directory
+
+
+def test_a_later_chunked_stage_is_checked_before_the_first_stage_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """align reads the synth stage's LiDAR, which does not exist yet: the least any chunked
+    stage needs is still checked before synth (a minute here, hours on real data) runs."""
+    cfg = tmp_path / "later.yaml"
+    cfg.write_text(
+        "name: later\nstages:\n  scene: {type: synth}\n"
+        "  align: {type: align_axes, inputs: {lidar: scene.lidar}}\n"
+    )
+    out = tmp_path / "run"
+    code = main(["-q", "run", str(cfg), "--out", str(out), "--max-memory", "200MiB"])
+    assert code == ResourceError.exit_code
+    assert "align_axes needs about" in capsys.readouterr().err
+    assert not out.exists()
