@@ -124,7 +124,7 @@ class ChecksConfig(StrictModel):
     > 10 % in scale from the winner); the best fitness wins and finishes the chain."""
     restart_points: int = Field(default=1000, gt=10)
     """Source points the restarts use (a random subset)."""
-    restart_screen: float = Field(default=0.5, ge=0, le=1)
+    restart_screen: float = Field(default=0.7, ge=0, le=1)
     """A restart is refined only when its start overlaps the target (within 8 inlier
     distances) at least this share as well as the winner does (0: refine every start)."""
     restart_iterations: int = Field(default=8, gt=0)

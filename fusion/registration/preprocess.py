@@ -22,8 +22,8 @@ if TYPE_CHECKING:
 
 def query_workers(n_queries: int) -> int:
     """Threads for a KD-tree query of ``n_queries`` points: starting threads costs more than
-    it saves below some 50k queries (and on a busy machine), so small queries run on one."""
-    return -1 if n_queries >= 50_000 else 1
+    it saves below some 10k queries (and on a busy machine), so small queries run on one."""
+    return -1 if n_queries >= 10_000 else 1
 
 
 def check_points(xyz: Any, name: str, *, min_points: int = 10) -> F64:
@@ -94,7 +94,18 @@ def voxel_downsample(xyz: F64, voxel: float, *, sparse_ratio: float = 0.0) -> F6
     cells = np.floor((xyz - lo) / voxel).astype(np.int64)
     dims = cells.max(axis=0) + 1
     key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    n_cells = int(np.prod(dims, dtype=np.float64))
+    if n_cells <= max(8 * len(xyz), 1 << 20):
+        # Few enough cells to count them all (linear time, no sort).
+        per_cell = np.bincount(key, minlength=n_cells)
+        occupied = np.flatnonzero(per_cell)
+        remap = np.empty(n_cells, np.int64)
+        remap[occupied] = np.arange(len(occupied))
+        inverse = remap[key]
+        counts = per_cell[occupied]
+    else:
+        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    # Either way the voxels come in the order of their keys.
     out = np.empty((len(counts), 3))
     for j in range(3):
         out[:, j] = np.bincount(inverse, weights=xyz[:, j], minlength=len(counts))
@@ -119,10 +130,17 @@ def remove_outliers(xyz: F64, *, neighbours: int = 16, std_ratio: float = 3.0) -
     """
     if len(xyz) <= neighbours + 1 or std_ratio <= 0:
         return xyz
-    d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=query_workers(len(xyz) * 4))
-    mean_d = d[:, 1:].mean(axis=1)
-    keep = mean_d <= mean_d.mean() + std_ratio * mean_d.std()
-    return xyz[keep]
+    try:
+        import open3d as o3d
+    except ImportError:  # the same test in numpy (slower)
+        d, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=query_workers(len(xyz) * 4))
+        mean_d = d[:, 1:].mean(axis=1)
+        keep = mean_d <= mean_d.mean() + std_ratio * mean_d.std()
+        return xyz[keep]
+    # Open3D averages over the point itself too (a constant factor: the same points go).
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    _, kept = pcd.remove_statistical_outlier(neighbours + 1, std_ratio)
+    return xyz[np.asarray(kept, dtype=np.int64)]
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,11 @@ from fusion.errors import ConfigError
 from fusion.geometry import estimate_similarity
 from fusion.registration.base import build_registrator
 from fusion.registration.checks import check_result
+from fusion.registration.classical.icp import IcpPointToPlane, IcpPointToPoint
 from fusion.registration.config import HintsConfig, PreprocessConfig, RegistrationConfig, RoiConfig
 from fusion.registration.preprocess import (
     check_points,
+    estimate_normals,
     median_spacing,
     nn_distances,
     remove_outliers,
@@ -51,10 +53,22 @@ class PreparedCloud:
     voxel: float
     points_in: int
 
+    _normals: tuple[float, F64] | None = field(default=None, repr=False)
+
     @functools.cached_property
     def tree(self) -> cKDTree:
         """A KD-tree of ``xyz`` (built once)."""
         return cKDTree(self.xyz)
+
+    def normals(self, radius: float) -> F64:
+        """(K, 3) unit normals of ``xyz`` from neighbours within ``radius`` (its units).
+
+        Computed once and reused while the asked radius stays within 10 % of the one they were
+        computed at (the fine steps, restarts and rival of one registration ask for radii
+        that differ by the small scale changes between them)."""
+        if self._normals is None or abs(np.log(radius / self._normals[0])) > np.log(1.1):
+            self._normals = (radius, estimate_normals(self.xyz, radius))
+        return self._normals[1]
 
 
 @dataclass
@@ -148,12 +162,13 @@ def _step_record(name: str, res: RegistrationResult) -> dict[str, Any]:
     }
 
 
-def _near(target: F64, source_in_target: F64, margin: float) -> F64:
-    """Target points inside the source's bounding box grown by ``margin`` (speeds fine steps)."""
+def _near(target: F64, source_in_target: F64, margin: float) -> np.ndarray:
+    """(M,) mask of the target points inside the source's bounding box grown by ``margin``
+    (speeds fine steps); all of them when fewer than 10 are inside."""
     lo = source_in_target.min(axis=0) - margin
     hi = source_in_target.max(axis=0) + margin
     keep = np.all((target >= lo) & (target <= hi), axis=1)
-    return target[keep] if keep.sum() >= 10 else target
+    return keep if keep.sum() >= 10 else np.ones(len(target), bool)
 
 
 def _fine_chain(
@@ -175,10 +190,15 @@ def _fine_chain(
         if i == 0 and first_points is not None and len(cfg.fine) > 1:
             src = _subset(ps, first_points, seed)
         resolution = max(pt.voxel, T.scale * src.voxel)
-        tgt_near = _near(pt.xyz, T.apply(src.xyz), 10 * resolution)
-        res = build_registrator(section).register(
-            src.xyz, tgt_near, T, resolution=resolution, seed=seed + i
-        )
+        near = _near(pt.xyz, T.apply(src.xyz), 10 * resolution)
+        reg = build_registrator(section)
+        if isinstance(reg, IcpPointToPlane):  # the target's normals are computed once
+            normals = pt.normals(reg.cfg.normal_radius * resolution)[near]
+            res = reg.register(
+                src.xyz, pt.xyz[near], T, resolution=resolution, target_normals=normals
+            )
+        else:
+            res = reg.register(src.xyz, pt.xyz[near], T, resolution=resolution, seed=seed + i)
         steps.append(_step_record(f"fine[{i}]:{section.type}", res))
         T = res.T_target_source
     return T, steps
@@ -271,15 +291,24 @@ def _restarts(
     least = cfg.checks.restart_screen * overlap(T_best)
     kept = [(k, T0) for k, T0 in enumerate(starts) if overlap(T0) >= least]
 
-    def refine(job: tuple[int, Sim3]) -> tuple[float, Sim3, float]:
-        k, T0 = job
-        T_r = _quick_refine(ps_sub, pt, T0, sub, seed + 100 + k)
-        return _fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale
+    if not kept:
+        return []
+    reg = build_registrator(sub.fine[0]) if sub.fine else None
+    if isinstance(reg, IcpPointToPoint) and len(sub.fine) == 1:
+        # All starts at once (one KD-tree query per iteration for all of them).
+        jobs = [(T0, max(pt.voxel, T0.scale * ps_sub.voxel)) for _, T0 in kept]
+        ends = reg.refine_many(ps_sub.xyz, pt.xyz, pt.tree, jobs)
+        refined = [(T0, r.T_target_source) for (_, T0), r in zip(kept, ends, strict=True)]
+    else:
 
-    # Independent restarts on two threads (the KD-tree queries release the GIL).
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        out = list(pool.map(refine, kept))
-    return out
+        def refine(job: tuple[int, Sim3]) -> tuple[Sim3, Sim3]:
+            k, T0 = job
+            return T0, _quick_refine(ps_sub, pt, T0, sub, seed + 100 + k)
+
+        # Independent restarts on two threads (the KD-tree queries release the GIL).
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            refined = list(pool.map(refine, kept))
+    return [(_fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale) for T0, T_r in refined]
 
 
 def _quick_refine(
@@ -287,8 +316,6 @@ def _quick_refine(
 ) -> Sim3:
     """The fine chain of ``cfg`` from ``T``; a point-to-point ICP step reuses the target's
     KD-tree (restarts run it many times on the same target)."""
-    from fusion.registration.classical.icp import IcpPointToPoint
-
     for i, section in enumerate(cfg.fine):
         reg = build_registrator(section)
         resolution = max(pt.voxel, T.scale * ps.voxel)
@@ -358,8 +385,9 @@ def register_clouds(
     moved = T.apply(ps.xyz)
     margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
     # Worth a finer preparation of the part that matters? (Judged on the prepared points.)
-    if len(_near(pt.xyz, moved, margin)) < 0.7 * len(pt.xyz):
-        near = _near(to_tgt.apply(tgt), moved, margin)
+    if _near(pt.xyz, moved, margin).sum() < 0.7 * len(pt.xyz):
+        tgt_c = to_tgt.apply(tgt)
+        near = tgt_c[_near(tgt_c, moved, margin)]
         pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
         check_points(pt.xyz, f"{target_name} (near the coarse alignment)")
         steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
@@ -372,7 +400,9 @@ def register_clouds(
     restart: dict[str, Any] | None = None
     if len(tries) > 1:
         best_f, best_T, start_scale = max(tries, key=lambda x: x[0])
-        if best_T is not T:  # a restart won: finish it with the rest of the chain
+        if best_T is not T and _distinct(best_T, T):
+            # A restart won elsewhere: finish it with the rest of the chain. (One that ends
+            # where the chain did only scores higher by the quick step's own criterion.)
             log.info("a restart fits better (%.3f > %.3f); taking it", best_f, tries[0][0])
             coarse_scale = start_scale  # the scale check compares with where it started
             T, _ = _fine_chain(ps, pt, best_T, cfg.model_copy(update={"fine": cfg.fine[1:]}), seed)

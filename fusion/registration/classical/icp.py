@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -55,8 +56,9 @@ class IcpPointToPlaneConfig(RegistratorConfig):
     with_scale: bool = False
     """Solve for the scale too (7 parameters); residuals along target normals do not depend
     on how the two clouds sample the surface, so the scale is unbiased."""
-    max_iterations: int = Field(default=30, gt=0)
-    """Iteration limit."""
+    max_iterations: int = Field(default=60, gt=0)
+    """Iteration limit (it stops earlier at `tolerance`; from a coarse start some 5 % off in
+    scale it takes about 40)."""
     max_distance: float = Field(default=3.0, gt=0)
     """Correspondence distance, in resolutions."""
     kernel: Literal["none", "huber", "tukey"] = "tukey"
@@ -96,59 +98,102 @@ class IcpPointToPoint:
     ) -> RegistrationResult:
         """:meth:`register` with a KD-tree of ``target`` built by the caller (reused by the
         restarts of the registration pipeline)."""
+        return self.refine_many(source, target, tree, [(T_target_source_init, resolution)])[0]
+
+    def refine_many(
+        self, source: F64, target: F64, tree: cKDTree, starts: list[tuple[Sim3, float]]
+    ) -> list[RegistrationResult]:
+        """:meth:`refine` from each of ``starts`` (a transform and its resolution, target
+        units), all at once: each iteration finds the nearest
+        target points of every unfinished start in one KD-tree query (the pipeline's restarts
+        refine a dozen starts of one small source). Each start runs exactly the iterations it
+        would run alone."""
         t0 = time.perf_counter()
-        cfg = self.cfg
-        T = T_target_source_init
-        n_src = len(source)
-        d_max = cfg.max_distance * resolution
-        converged = False
-        scale_free = False
-        it = 0
-        for it in range(1, cfg.max_iterations + 1):
-            moved = T.apply(source)
+        n = len(source)
+        runs = [_IcpRun(T, res, self.cfg.max_distance * res) for T, res in starts]
+        for it in range(1, self.cfg.max_iterations + 1):
+            active = [r for r in runs if not r.done]
+            if not active:
+                break
+            moved = np.concatenate([r.T.apply(source) for r in active])
+            bound = max(r.d_max for r in active)
             d, idx = tree.query(
-                moved, k=1, distance_upper_bound=d_max, workers=query_workers(n_src)
+                moved, k=1, distance_upper_bound=bound, workers=query_workers(len(moved))
             )
-            ok = np.isfinite(d)
-            if ok.sum() < 10:
-                break
-            dk = d[ok]
-            keep = dk <= np.quantile(dk, cfg.trim) if cfg.trim < 1 else np.ones(len(dk), bool)
-            src_pts = source[ok][keep]
-            tgt_pts = target[idx[ok][keep]]
-            try:
-                if scale_free:
-                    T_new = estimate_similarity(src_pts, tgt_pts, with_scale=True)
-                else:  # rigid phase: keep the scale of the start
-                    T_rigid = estimate_similarity(src_pts * T.scale, tgt_pts, with_scale=False)
-                    T_new = Sim3(T.scale, T_rigid.R, T_rigid.t)
-            except ValueError:
-                break
-            delta = T_new @ T.inverse()
-            change = max(
-                np.radians(delta.rotation_angle_deg()),
-                abs(delta.scale - 1.0),
-                float(np.linalg.norm(delta.t)) / max(resolution, 1e-300) * 1e-2,
+            for j, r in enumerate(active):
+                d_j = d[j * n : (j + 1) * n]
+                d_j = np.where(d_j < r.d_max, d_j, np.inf)  # as a query bounded by it
+                r.iterations = it
+                self._step(r, source, target, d_j, idx[j * n : (j + 1) * n])
+        runtime = (time.perf_counter() - t0) / max(1, len(runs))
+        out = []
+        for r in runs:
+            inlier = self.cfg.inlier_distance * r.resolution
+            fitness, rmse = fitness_rmse(r.T.apply(source), tree, inlier)
+            out.append(
+                RegistrationResult(
+                    T_target_source=r.T,
+                    converged=r.converged,
+                    iterations=r.iterations,
+                    fitness=fitness,
+                    inlier_rmse=rmse,
+                    runtime_s=runtime,
+                    diagnostics={"final_max_distance": r.d_max},
+                )
             )
-            T = T_new
-            d_max = float(np.clip(3.0 * np.median(dk), cfg.min_distance * resolution, d_max))
-            if not scale_free and (change < 1e-3 or it >= cfg.max_iterations // 2):
-                scale_free = cfg.with_scale
-                if scale_free:
-                    continue
-            if change < cfg.tolerance and (scale_free or not cfg.with_scale):
-                converged = True
-                break
-        fitness, rmse = fitness_rmse(T.apply(source), tree, cfg.inlier_distance * resolution)
-        return RegistrationResult(
-            T_target_source=T,
-            converged=converged,
-            iterations=it,
-            fitness=fitness,
-            inlier_rmse=rmse,
-            runtime_s=time.perf_counter() - t0,
-            diagnostics={"final_max_distance": d_max},
+        return out
+
+    def _step(self, r: _IcpRun, source: F64, target: F64, d: F64, idx: np.ndarray) -> None:
+        """Iteration ``r.iterations`` of run ``r``, from the nearest target point ``idx`` of each
+        source point and its distance ``d`` (inf: none within ``r.d_max``)."""
+        cfg = self.cfg
+        resolution = r.resolution
+        ok = np.isfinite(d)
+        if ok.sum() < 10:
+            r.done = True
+            return
+        dk = d[ok]
+        keep = dk <= np.quantile(dk, cfg.trim) if cfg.trim < 1 else np.ones(len(dk), bool)
+        src_pts = source[ok][keep]
+        tgt_pts = target[idx[ok][keep]]
+        T = r.T
+        try:
+            if r.scale_free:
+                T_new = estimate_similarity(src_pts, tgt_pts, with_scale=True)
+            else:  # rigid phase: keep the scale of the start
+                T_rigid = estimate_similarity(src_pts * T.scale, tgt_pts, with_scale=False)
+                T_new = Sim3(T.scale, T_rigid.R, T_rigid.t)
+        except ValueError:
+            r.done = True
+            return
+        delta = T_new @ T.inverse()
+        change = max(
+            np.radians(delta.rotation_angle_deg()),
+            abs(delta.scale - 1.0),
+            float(np.linalg.norm(delta.t)) / max(resolution, 1e-300) * 1e-2,
         )
+        r.T = T_new
+        r.d_max = float(np.clip(3.0 * np.median(dk), cfg.min_distance * resolution, r.d_max))
+        if not r.scale_free and (change < 1e-3 or r.iterations >= cfg.max_iterations // 2):
+            r.scale_free = cfg.with_scale
+            if r.scale_free:
+                return
+        if change < cfg.tolerance and (r.scale_free or not cfg.with_scale):
+            r.converged = True
+            r.done = True
+
+
+@dataclass
+class _IcpRun:
+    """The state of one point-to-point ICP run (see :meth:`IcpPointToPoint.refine_many`)."""
+
+    T: Sim3
+    resolution: float
+    d_max: float
+    scale_free: bool = False
+    converged: bool = False
+    done: bool = False
+    iterations: int = 0
 
 
 def _kernel(name: str, k: float):  # type: ignore[no-untyped-def]
@@ -235,14 +280,21 @@ class IcpPointToPlane:
         *,
         resolution: float = 1.0,
         seed: int = 0,
+        target_normals: F64 | None = None,
     ) -> RegistrationResult:
-        """Refine ``T_target_source_init``; (N, 3) source, (M, 3) target (target units)."""
+        """Refine ``T_target_source_init``; (N, 3) source, (M, 3) target (target units).
+
+        ``target_normals`` (M, 3): the target's unit normals, when the caller has them
+        (otherwise estimated within ``normal_radius`` resolutions)."""
         from fusion.registration.preprocess import estimate_normals
 
         t0 = time.perf_counter()
         cfg = self.cfg
         tree = cKDTree(target)
-        normals = estimate_normals(target, cfg.normal_radius * resolution)
+        if target_normals is not None and target_normals.shape == target.shape:
+            normals = target_normals
+        else:
+            normals = estimate_normals(target, cfg.normal_radius * resolution)
         T = T_target_source_init
         n_src = len(source)
         d_max = cfg.max_distance * resolution

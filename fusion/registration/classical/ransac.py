@@ -9,8 +9,10 @@ each it scales the source, voxelises *both* clouds at the same voxel (a fixed fr
 scaled source's radius, so features compare like with like), computes FPFH and runs RANSAC
 with a similarity estimator (the residual scale error is solved by the consensus itself).
 Hypotheses are scored by their coarse fitness (share of source points within 1.5 voxels of the
-target). The best one wins; its runner-up that disagrees with it is reported for the
-ambiguity check.
+target), tried from the likeliest scale outwards; the search stops at the first one whose
+fitness reaches ``accept_fitness`` (the source then lies almost wholly on the target), otherwise
+the best one wins. Runner-ups that disagree with the winner are reported for the restarts and
+the ambiguity check.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ log = logging.getLogger(__name__)
 
 
 class _FeatureConfig(RegistratorConfig):
-    voxel_fraction: float = Field(default=0.1, gt=0, lt=1)
+    voxel_fraction: float = Field(default=0.16, gt=0, lt=1)
     """Coarse voxel edge as a fraction of the (scaled) source's robust radius: both clouds are
     voxelised at it for features (about 1/voxel_fraction² points on a surface)."""
     normal_factor: float = Field(default=2.5, gt=0)
@@ -54,9 +56,17 @@ class _FeatureConfig(RegistratorConfig):
     """Scale hypotheses span `[lo, hi] × R_target / R_source` (robust radii) when no initial
     transform is given; `lo` is about the smallest share of the target's radius the source may
     cover (0.2: the object is a fifth of the LiDAR's extent)."""
-    hypothesis_step: float = Field(default=1.45, gt=1)
-    """Ratio between successive scale hypotheses."""
-    screen_voxel_fraction: float | None = Field(default=0.16, gt=0, lt=1)
+    hypothesis_step: float = Field(default=1.7, gt=1)
+    """Ratio between successive scale hypotheses (the similarity consensus recovers a scale
+    some 1.5× off, so neighbouring hypotheses overlap)."""
+    likely_extent_ratio: float = Field(default=0.7, gt=0)
+    """Hypotheses are tried in order of their distance (in log scale) from this ×
+    `R_target / R_source`: the object usually fills most of the scan's robust radius."""
+    accept_fitness: float | None = Field(default=0.95, gt=0, le=1)
+    """Stop the scale search at the first hypothesis whose coarse fitness reaches this (the
+    source, an object inside the scan, then lies almost wholly on the target); null: try
+    every hypothesis. The restarts and checks after the fine chain still guard the result."""
+    screen_voxel_fraction: float | None = Field(default=None, gt=0, lt=1)
     """First pass: every hypothesis at this coarser voxel fraction (fast); then only the
     `screen_keep` best, at their consensus scales, at `voxel_fraction`. Null: one pass."""
     screen_keep: int = Field(default=2, gt=0)
@@ -70,7 +80,7 @@ class _FeatureConfig(RegistratorConfig):
     """A hypothesis whose consensus scale moves by more than this factor is discarded."""
     distance_factor: float = Field(default=1.5, gt=0)
     """Inlier distance of the consensus, in coarse voxels."""
-    refine_iterations: int = Field(default=8, ge=0)
+    refine_iterations: int = Field(default=16, ge=0)
     """Each hypothesis's result is refined by this many trimmed ICP iterations (rigid, then
     with scale) on the coarse clouds before it is scored, so that hypotheses converging to
     the same alignment agree and the fitness separates right from wrong."""
@@ -101,6 +111,18 @@ class FgrFpfhConfig(_FeatureConfig):
     """`fgr_fpfh`."""
     max_iterations: int = Field(default=64, gt=0)
     """FGR iterations per hypothesis."""
+    # FGR is rigid: each hypothesis keeps its own scale up to the trimmed ICP that scores it,
+    # so the grid is denser and every hypothesis is screened before the
+    # best two are matched again at a finer voxel.
+    hypothesis_step: float = Field(default=1.3, gt=1)
+    """Ratio between successive scale hypotheses."""
+    accept_fitness: float | None = Field(default=None, gt=0, le=1)
+    """Stop the scale search at the first hypothesis whose coarse fitness reaches this; null:
+    try every hypothesis."""
+    voxel_fraction: float = Field(default=0.1, gt=0, lt=1)
+    """Coarse voxel edge of the final pass, as a fraction of the (scaled) source's radius."""
+    screen_voxel_fraction: float | None = Field(default=0.16, gt=0, lt=1)
+    """Voxel fraction of the screening pass over every hypothesis (null: one pass)."""
 
 
 def scale_hypotheses(base: float, lo: float, hi: float, step: float) -> list[float]:
@@ -144,31 +166,54 @@ class _FeatureRegistrator:
         if is_identity:
             lo, hi = cfg.extent_ratio_range
             scales = scale_hypotheses(r_t / r_s, lo, hi, cfg.hypothesis_step)
+            likely = cfg.likely_extent_ratio * r_t / r_s
         else:
             tol = cfg.hint_scale_tolerance
             scales = scale_hypotheses(1.0, 1.0 / tol, tol, cfg.hypothesis_step)
+            likely = 1.0
+        order = sorted(range(len(scales)), key=lambda k: abs(math.log(scales[k] / likely)))
+        accept = cfg.accept_fitness if cfg.accept_fitness is not None else math.inf
         tried: list[dict[str, object]] = []
         cache: dict[float, Features] = {}
         screened: list[tuple[float, Sim3]] = []
         if cfg.screen_voxel_fraction is not None and len(scales) > cfg.screen_keep:
-            for k, s in enumerate(scales):
+            for k in order:
                 got = self._hypothesis(
-                    src0, target, c_s, c_t, r_s, s, cfg.screen_voxel_fraction, seed + k, cache
+                    src0,
+                    target,
+                    c_s,
+                    c_t,
+                    r_s,
+                    scales[k],
+                    cfg.screen_voxel_fraction,
+                    seed + k,
+                    (seed, cache),
                 )
                 tried.append({"pass": "screen", **got[2]})
                 if got[0] is not None and got[1] is not None:
                     screened.append((got[0], got[1] @ T_target_source_init))
+                    if got[0] >= accept:
+                        break
             screened.sort(key=lambda c: -c[0])
             init_scale = T_target_source_init.scale
             scales = [T.scale / init_scale for _, T in screened[: cfg.screen_keep]]
+            order = list(range(len(scales)))
             # Screened hypotheses stay available as alternatives (for restarts), ranked below
             # the final ones.
             screened = [(0.5 * f, T) for f, T in screened]
         best: tuple[float, Sim3] | None = None
         candidates: list[tuple[float, Sim3]] = []
-        for k, s in enumerate(scales):
+        for k in order:
             fitness, T_c, record = self._hypothesis(
-                src0, target, c_s, c_t, r_s, s, cfg.voxel_fraction, seed + 1000 + k, cache
+                src0,
+                target,
+                c_s,
+                c_t,
+                r_s,
+                scales[k],
+                cfg.voxel_fraction,
+                seed + 1000 + k,
+                (seed, cache),
             )
             tried.append({"pass": "final", **record})
             if fitness is None or T_c is None:
@@ -177,12 +222,14 @@ class _FeatureRegistrator:
             candidates.append((fitness, T))
             if best is None or fitness > best[0]:
                 best = (fitness, T)
+            if fitness >= accept:
+                break
         runtime = time.perf_counter() - t0
         if best is None:
             return RegistrationResult(
                 T_target_source=T_target_source_init,
                 converged=False,
-                iterations=len(scales),
+                iterations=len(tried),
                 fitness=0.0,
                 inlier_rmse=float("inf"),
                 runtime_s=runtime,
@@ -197,7 +244,7 @@ class _FeatureRegistrator:
         return RegistrationResult(
             T_target_source=T,
             converged=True,
-            iterations=len(scales),
+            iterations=len(tried),
             fitness=fitness,
             inlier_rmse=float("nan"),
             runtime_s=runtime,
@@ -220,14 +267,15 @@ class _FeatureRegistrator:
         s: float,
         voxel_fraction: float,
         seed: int,
-        cache: dict[float, Features],
+        features: tuple[int, dict[float, Features]],
     ) -> tuple[float | None, Sim3 | None, dict[str, object]]:
         """Match features of the source scaled by ``s`` at a voxel of ``voxel_fraction × r_s × s``;
         returns (fitness, T mapping the init-mapped source into the target, record).
 
         The source's features do not depend on ``s``: voxels, normal and feature radii all
         scale with it, so the voxelised source is ``s ×`` the unscaled one and FPFH (angles)
-        is unchanged. They are computed once per ``voxel_fraction`` (kept in ``cache``).
+        is unchanged. They are computed once per ``voxel_fraction`` (kept in the cache of
+        ``features``, with the seed of their subsample: the same whatever the order).
         """
         cfg = self.cfg
         voxel = voxel_fraction * r_s * s
@@ -237,9 +285,10 @@ class _FeatureRegistrator:
             "feature_factor": cfg.feature_factor,
             "max_nn": cfg.feature_neighbours,
         }
+        feature_seed, cache = features
         if voxel_fraction not in cache:
             unit_voxel = voxel_fraction * r_s
-            unit = subsample(voxel_downsample(src0 - c_s, unit_voxel), cfg.max_points, seed)
+            unit = subsample(voxel_downsample(src0 - c_s, unit_voxel), cfg.max_points, feature_seed)
             cache[voxel_fraction] = (
                 fpfh_features(unit, unit_voxel, **kw)  # type: ignore[arg-type]
                 if len(unit) >= 10
@@ -350,6 +399,7 @@ class FgrFpfh(_FeatureRegistrator):
         reg = o3d.pipelines.registration
         cfg = self.cfg
         assert isinstance(cfg, FgrFpfhConfig)
+        o3d.utility.random.seed(seed)
         result = reg.registration_fgr_based_on_feature_matching(
             src.pcd,
             tgt.pcd,
