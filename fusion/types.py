@@ -217,7 +217,9 @@ class Sim3:
     def apply(self, xyz: ArrayLike) -> F64:
         """Map (N, 3) or (3,) points from the source frame into the target frame."""
         p = np.asarray(xyz, dtype=np.float64)
-        return (self.scale * (p @ self.R.T)) + self.t
+        out = p @ (self.scale * self.R).T  # one pass over the points (memory-bound), not three
+        out += self.t
+        return out
 
     def inverse(self) -> Sim3:
         """The inverse similarity: ``T.inverse() @ T == identity``."""

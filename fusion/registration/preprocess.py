@@ -39,8 +39,8 @@ def check_points(xyz: Any, name: str, *, min_points: int = 10) -> F64:
         raise InputError(
             name, f"{len(p)} points", field="xyz", expected=f"at least {min_points} points"
         )
-    bad = ~np.isfinite(p).all(axis=1)
-    if bad.any():
+    # One sum is finite when every coordinate is (or overflows: then look point by point).
+    if not np.isfinite(p.sum()) and (bad := ~np.isfinite(p).all(axis=1)).any():
         raise InputError(
             name,
             f"{int(bad.sum())} of {len(p)} points have NaN or infinite coordinates",
@@ -91,9 +91,15 @@ def voxel_downsample(xyz: F64, voxel: float, *, sparse_ratio: float = 0.0) -> F6
     if voxel <= 0 or len(xyz) == 0:
         return xyz
     lo = np.array([xyz[:, j].min() for j in range(3)])  # per column: faster than min(axis=0)
-    cells = np.floor((xyz - lo) / voxel).astype(np.int64)
+    q = xyz - lo
+    q /= voxel
+    np.floor(q, out=q)
+    cells = q.astype(np.int64)
     dims = cells.max(axis=0) + 1
-    key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    key = cells[:, 0] * dims[1]
+    key += cells[:, 1]
+    key *= dims[2]
+    key += cells[:, 2]
     n_cells = int(np.prod(dims, dtype=np.float64))
     if n_cells <= max(8 * len(xyz), 1 << 20):
         # Few enough cells to count them all (linear time, no sort).

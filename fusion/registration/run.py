@@ -365,8 +365,15 @@ def register_clouds(
     to_src = Sim3(1.0, np.eye(3), -c_s)
     to_tgt = Sim3(1.0, np.eye(3), -c_t)
     t0 = time.perf_counter()
-    ps = prepare_cloud(to_src.apply(src), cfg.preprocess, cfg.preprocess.max_source_points, seed)
-    pt = prepare_cloud(to_tgt.apply(tgt), cfg.preprocess, cfg.preprocess.max_target_points, seed)
+    # Both clouds at once: the sorting, KD-tree and Open3D parts release the GIL.
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        job = pool.submit(
+            prepare_cloud, to_src.apply(src), cfg.preprocess, cfg.preprocess.max_source_points, seed
+        )
+        pt = prepare_cloud(
+            to_tgt.apply(tgt), cfg.preprocess, cfg.preprocess.max_target_points, seed
+        )
+        ps = job.result()
     steps: list[dict[str, Any]] = [{"step": "preprocess", "time_s": time.perf_counter() - t0}]
     check_points(ps.xyz, f"{source_name} (after preprocessing)")
     check_points(pt.xyz, f"{target_name} (after preprocessing)")
