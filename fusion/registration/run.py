@@ -285,11 +285,11 @@ def _restarts(
     # capture range) cannot end better than it: skip them unrefined.
     reach = 4.0 * cfg.checks.inlier_distance * max(pt.voxel, T_best.scale * ps.voxel)
 
-    def overlap(T: Sim3) -> float:
-        return float(np.isfinite(nn_distances(T.apply(ps_sub.xyz), pt.tree, reach)).mean())
-
-    least = cfg.checks.restart_screen * overlap(T_best)
-    kept = [(k, T0) for k, T0 in enumerate(starts) if overlap(T0) >= least]
+    moved = np.concatenate([T.apply(ps_sub.xyz) for T in [T_best, *starts]])  # one query
+    near = np.isfinite(nn_distances(moved, pt.tree, reach)).reshape(len(starts) + 1, -1)
+    overlaps = near.mean(axis=1)
+    least = cfg.checks.restart_screen * overlaps[0]
+    kept = [(k, T0) for k, T0 in enumerate(starts) if overlaps[k + 1] >= least]
 
     if not kept:
         return []
