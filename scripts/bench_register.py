@@ -4,8 +4,10 @@ Pairs come from one synthetic scene (``_register_pairs``): random scale (log-uni
 0.05–20), any rotation, translation ±100, 2 mm noise, overlap 30–100 % (the source covers the
 object, the target the object and its surroundings), 100k-point sources and 500k-point targets,
 plus a density sweep (source/target density ratio 0.1–10). Each pair runs in a fresh process
-(every method on it, timed inside); the CPD scaling test (fast CPD vs probreg at 5k points,
-fast CPD at 50k) runs each measurement in its own process with its peak memory.
+(every method on it, timed inside; fusion's default and the Open3D baseline take turns at
+running first, which costs the first one some 0.05–0.1 s); the CPD scaling test (fast CPD vs
+probreg at 5k points, fast CPD at 50k) runs each measurement in its own process with its peak
+memory.
 
     .venv/bin/python scripts/bench_register.py --pairs 50 --out bench_out
 """
@@ -296,7 +298,9 @@ def main() -> None:
                 size=size,
                 meta=json.dumps(meta),
             )
-        methods = list(METHODS_ALL)
+        # Whichever method runs first in a fresh process pays for growing its memory (some
+        # 0.05–0.1 s here): fusion and the baseline take turns at going first.
+        methods = list(METHODS_ALL) if i % 2 == 0 else list(reversed(METHODS_ALL))
         if not sweep and i < args.subset:
             methods += METHODS_SUBSET
         if not sweep and i < args.probreg:
