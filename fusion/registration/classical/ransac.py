@@ -17,6 +17,7 @@ the ambiguity check.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -175,20 +176,13 @@ class _FeatureRegistrator:
         accept = cfg.accept_fitness if cfg.accept_fitness is not None else math.inf
         tried: list[dict[str, object]] = []
         cache: dict[float, Features] = {}
+        hypothesis = functools.partial(
+            self._hypothesis, src0, target, c_s, c_t, r_s, features=(seed, cache)
+        )
         screened: list[tuple[float, Sim3]] = []
         if cfg.screen_voxel_fraction is not None and len(scales) > cfg.screen_keep:
             for k in order:
-                got = self._hypothesis(
-                    src0,
-                    target,
-                    c_s,
-                    c_t,
-                    r_s,
-                    scales[k],
-                    cfg.screen_voxel_fraction,
-                    seed + k,
-                    (seed, cache),
-                )
+                got = hypothesis(scales[k], cfg.screen_voxel_fraction, seed + k)
                 tried.append({"pass": "screen", **got[2]})
                 if got[0] is not None and got[1] is not None:
                     screened.append((got[0], got[1] @ T_target_source_init))
@@ -204,17 +198,7 @@ class _FeatureRegistrator:
         best: tuple[float, Sim3] | None = None
         candidates: list[tuple[float, Sim3]] = []
         for k in order:
-            fitness, T_c, record = self._hypothesis(
-                src0,
-                target,
-                c_s,
-                c_t,
-                r_s,
-                scales[k],
-                cfg.voxel_fraction,
-                seed + 1000 + k,
-                (seed, cache),
-            )
+            fitness, T_c, record = hypothesis(scales[k], cfg.voxel_fraction, seed + 1000 + k)
             tried.append({"pass": "final", **record})
             if fitness is None or T_c is None:
                 continue
