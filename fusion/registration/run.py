@@ -294,7 +294,7 @@ def _restarts(
     if not kept:
         return []
     reg = build_registrator(sub.fine[0]) if sub.fine else None
-    if isinstance(reg, IcpPointToPoint) and len(sub.fine) == 1:
+    if isinstance(reg, IcpPointToPoint):
         # All starts at once (one KD-tree query per iteration for all of them).
         jobs = [(T0, max(pt.voxel, T0.scale * ps_sub.voxel)) for _, T0 in kept]
         ends = reg.refine_many(ps_sub.xyz, pt.xyz, pt.tree, jobs)
@@ -303,27 +303,12 @@ def _restarts(
 
         def refine(job: tuple[int, Sim3]) -> tuple[Sim3, Sim3]:
             k, T0 = job
-            return T0, _quick_refine(ps_sub, pt, T0, sub, seed + 100 + k)
+            return T0, _fine_chain(ps_sub, pt, T0, sub, seed + 100 + k)[0]
 
         # Independent restarts on two threads (the KD-tree queries release the GIL).
         with ThreadPoolExecutor(max_workers=2) as pool:
             refined = list(pool.map(refine, kept))
     return [(_fitness(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale) for T0, T_r in refined]
-
-
-def _quick_refine(
-    ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, seed: int
-) -> Sim3:
-    """The fine chain of ``cfg`` from ``T``; a point-to-point ICP step reuses the target's
-    KD-tree (restarts run it many times on the same target)."""
-    for i, section in enumerate(cfg.fine):
-        reg = build_registrator(section)
-        resolution = max(pt.voxel, T.scale * ps.voxel)
-        if isinstance(reg, IcpPointToPoint):
-            T = reg.refine(ps.xyz, pt.xyz, pt.tree, T, resolution).T_target_source
-        else:
-            T, _ = _fine_chain(ps, pt, T, cfg.model_copy(update={"fine": [section]}), seed + i)
-    return T
 
 
 def _subset(ps: PreparedCloud, points: int, seed: int) -> PreparedCloud:
