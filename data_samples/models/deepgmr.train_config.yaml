@@ -4,7 +4,7 @@ learning_rate: 0.002
 weight_decay: 0.0
 grad_clip: 1.0
 max_steps: 100000
-time_budget_s: 780.0
+time_budget_s: 840.0
 threads: 2
 val_pairs: 48
 val_seed: 10000

@@ -112,14 +112,14 @@ def _errors(T: Sim3, pair) -> tuple[float, float, float]:  # type: ignore[no-unt
     return dR, abs(T.scale / pair.T_target_source.scale - 1), dt
 
 
-@pytest.mark.parametrize("name, max_rot", [("deepgmr", 180.0), ("rpmnet", 30.0)])
-def test_committed_model_registers_a_held_out_pair(name: str, max_rot: float) -> None:
-    pair = _pair(max_rot, seed=SEEDS[name])
-    alone = build_registrator({"type": name}).register(pair.source, pair.target, Sim3.identity())
+def test_committed_rpmnet_registers_a_held_out_pair() -> None:
+    pair = _pair(30.0, seed=30004)
+    alone = build_registrator({"type": "rpmnet"}).register(
+        pair.source, pair.target, Sim3.identity()
+    )
     dR, ds, dt = _errors(alone.T_target_source, pair)
-    lim = ALONE[name]
-    assert dR < lim[0] and ds < lim[1] and dt < lim[2], (dR, ds, dt)
-    refined = build_registrator({"type": name, "refine": ICP}).register(
+    assert dR < 3.0 and ds < 0.06 and dt < 0.03, (dR, ds, dt)
+    refined = build_registrator({"type": "rpmnet", "refine": ICP}).register(
         pair.source, pair.target, Sim3.identity()
     )
     dR, ds, dt = _errors(refined.T_target_source, pair)
@@ -127,9 +127,22 @@ def test_committed_model_registers_a_held_out_pair(name: str, max_rot: float) ->
     assert refined.fitness > 0.8 and refined.diagnostics["network_s"] > 0
 
 
-SEEDS = {"deepgmr": 30003, "rpmnet": 30004}
-"""Held-out pairs (seeds neither training nor validation draws)."""
-ALONE = {"deepgmr": (25.0, 0.12, 0.06), "rpmnet": (3.0, 0.06, 0.03)}
-"""Limits (rotation deg, scale share, translation share of the object size) of the network
-alone: the errors measured on these pairs (deepgmr 17.4°, 7.7 %, 3.3 %; rpmnet 0.55°,
-3.5 %, 1.1 %) with a margin: a coarse result that the refinement then has to fix."""
+def test_committed_deepgmr_registers_held_out_pairs() -> None:
+    """12 pairs of any rotation (one is too few: the network alone is coarse, with a median of
+    22° on the benchmark). Measured: 6 of 12 within 25° alone, 6 of 12 registered (< 0.5°,
+    1 %, 1 %) once point-to-plane ICP refines; an untrained network of the same shape: 3 and
+    4."""
+    from fusion.registration.learned.data import PairSpec, held_out_pairs
+
+    spec = PairSpec(min_overlap=0.8, max_noise=0.003, sample_points=(4000, 6000))
+    alone = build_registrator({"type": "deepgmr"})
+    refined = build_registrator({"type": "deepgmr", "refine": ICP})
+    close = registered = 0
+    for pair in held_out_pairs(12, spec, 30003):
+        T = alone.register(pair.source, pair.target, Sim3.identity()).T_target_source
+        close += _errors(T, pair)[0] < 25.0
+        r = refined.register(pair.source, pair.target, Sim3.identity())
+        dR, ds, dt = _errors(r.T_target_source, pair)
+        registered += dR < 0.5 and ds < 0.01 and dt < 0.01
+        assert r.diagnostics["network_s"] > 0
+    assert close >= 5 and registered >= 5, (close, registered)

@@ -126,6 +126,7 @@ class DeepGMR(nn.Module):
         self.point = mlp([2 * w, 2 * w])
         self.head = nn.Sequential(mlp([4 * w, 2 * w, w]), nn.Linear(w, hp.components))
         self.entropy_weight = 1.0
+        self.compact_weight = 1.0
 
     def logits(self, x: Tensor) -> Tensor:
         """(B, N, J) assignment logits of the points ``x`` (B, N, 3)."""
@@ -215,7 +216,10 @@ class DeepGMR(nn.Module):
         a wrong alignment costs the same however wrong), plus the weighted distance of the
         truly mapped source means to the target means, plus the assignment consistency of each
         source point with its true nearest target point, plus confident, balanced
-        assignments (low per-point, high per-cloud entropy)."""
+        assignments (low per-point, high per-cloud entropy), plus compact components (their
+        weighted covariance traces, both clouds: without it the consistent partitions it
+        learns are spread over the whole cloud, and their means carry little rotation; in 200 s
+        training runs it took the median rotation error at full overlap from 18° to 11-13°)."""
         truth = apply(*T_gt, xs)
         moved = apply(out["s"], out["R"], out["t"], xs)
         rmse = ((moved - truth) ** 2).sum(-1).mean(1).add(1e-12).sqrt().clamp(max=1.5)
@@ -228,7 +232,17 @@ class DeepGMR(nn.Module):
         ent = -(gs * gs.clamp_min(1e-9).log()).sum(-1).mean(1)
         pi = out["pi_s"]
         ent_pi = -(pi * pi.clamp_min(1e-9).log()).sum(-1)
-        return (rmse + comp + cons + self.entropy_weight * (ent - ent_pi)).mean()
+        compact = sum(
+            (out[f"pi_{c}"] * out[f"cov_{c}"].diagonal(dim1=2, dim2=3).sum(-1)).sum(1)
+            for c in ("s", "t")
+        )
+        return (
+            rmse
+            + comp
+            + cons
+            + self.entropy_weight * (ent - ent_pi)
+            + self.compact_weight * compact
+        ).mean()
 
 
 # --------------------------------------------------------------------------- RPM-Net
@@ -255,7 +269,12 @@ def sinkhorn(log_a: Tensor, iterations: int) -> Tensor:
     affinity ``c_i`` so nothing overflows; its scale absorbs the shift.
     """
     if torch.is_grad_enabled():
-        x = F.pad(log_a, (0, 1, 0, 1), value=0.0)
+        # Affinities more than 50 below their row's best (or the slack's 0) are raised to
+        # that (e^−50 is nothing next to the row's 1): the exponentials inside logsumexp and
+        # its gradient would otherwise be subnormal once β has sharpened the matches, and
+        # train 5× slower.
+        floor = log_a.detach().amax(dim=2, keepdim=True).clamp(min=0.0) - 50.0
+        x = F.pad(torch.maximum(log_a, floor), (0, 1, 0, 1), value=0.0)
         for _ in range(iterations):
             x = x - F.pad(x[:, :-1].logsumexp(2, keepdim=True), (0, 0, 0, 1))
             x = x - F.pad(x[:, :, :-1].logsumexp(1, keepdim=True), (0, 1))
