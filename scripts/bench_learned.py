@@ -1,13 +1,14 @@
 """Benchmark of the learned registrators against FPFH + RANSAC and ICP on held-out pairs.
 
-    .venv/bin/python scripts/bench_learned.py --pairs 30
+    .venv/bin/python scripts/bench_learned.py            # 60 pairs, about 2 minutes
 
 Pairs: synthetic objects and small scenes (fusion.registration.learned.data, seed 20000: a
 stream neither training nor validation draws; 3000-6000 target points), any rotation,
 partial overlap (source keeps 60-100 %), noise up to 1 % of the object size, density ratio up
 to 3, scale 0.2-5. Each method chain runs on the same pairs from the identity (icp:
-point-to-point with scale; icp_plane: point-to-plane with scale; resolution 1.5 × the
-target's median spacing). Errors: rotation (deg), translation at the source centroid (share
+point-to-point with scale; icp_plane: point-to-plane with scale; "icp + icp_plane": the
+two in turn, as a registration's fine chain does; resolution 1.5 × the target's median
+spacing). Errors: rotation (deg), translation at the source centroid (share
 of the object's size), scale (share); success: rot < 1°, trans < 1 %, scale < 1 %.
 Then each network alone on as many pairs with rotations up to 45° (RPM-Net's regime), and
 each network's time on 1,024 points per cloud. Writes bench_out/bench_learned.json.
@@ -36,10 +37,13 @@ METHODS: dict[str, list[dict[str, Any]]] = {
     "icp (identity)": [ICP],
     "deepgmr + icp": [{"type": "deepgmr"}, ICP],
     "rpmnet + icp": [{"type": "rpmnet"}, ICP],
+    "ransac_fpfh + icp": [{"type": "ransac_fpfh"}, ICP],
     "deepgmr + icp_plane": [{"type": "deepgmr"}, PLANE],
     "rpmnet + icp_plane": [{"type": "rpmnet"}, PLANE],
     "ransac_fpfh + icp_plane": [{"type": "ransac_fpfh"}, PLANE],
     "deepgmr + rpmnet + icp_plane": [{"type": "deepgmr"}, {"type": "rpmnet"}, PLANE],
+    "deepgmr + icp + icp_plane": [{"type": "deepgmr"}, ICP, PLANE],
+    "ransac_fpfh + icp + icp_plane": [{"type": "ransac_fpfh"}, ICP, PLANE],
 }
 """Each method is a chain: the first step from the identity, each next from the previous."""
 
@@ -47,7 +51,7 @@ METHODS: dict[str, list[dict[str, Any]]] = {
 def main(argv: list[str] | None = None) -> int:
     """Run every method on the pairs; print the table; write the JSON."""
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--pairs", type=int, default=30)
+    ap.add_argument("--pairs", type=int, default=60)
     ap.add_argument("--seed", type=int, default=20000)
     ap.add_argument("--methods", nargs="*", default=list(METHODS))
     ap.add_argument("--repeats", type=int, default=20, help="runs of the inference timing")
