@@ -96,3 +96,83 @@ def test_script_trains_and_resumes(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert '"steps": 6' in proc.stdout
+
+
+def _scan(tmp_path: Path, suffix: str) -> Path:
+    """A small "scan" of the user's: a synthetic scene's surface sample written as a file."""
+    import numpy as np
+
+    from fusion.io import write_cloud
+    from fusion.registration.learned.data import PairSpec, random_mesh, sample_surface
+    from fusion.types import Cloud
+
+    rng = np.random.default_rng(5)
+    mesh = random_mesh(rng, PairSpec(scene_probability=1.0))
+    return write_cloud(tmp_path / f"scan{suffix}", Cloud(xyz=sample_surface(mesh, 30_000, rng)))
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".laz"])
+def test_pairs_cut_from_own_clouds_hold_their_truth(tmp_path: Path, suffix: str) -> None:
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from fusion.registration.learned.data import PairSpec, held_out_pairs
+
+    path = _scan(tmp_path, suffix)
+    before = path.read_bytes()
+    spec = PairSpec(clouds=[str(path)], region_points=6000, max_noise=0.0)
+    pairs = held_out_pairs(4, spec, 3)
+    for p in pairs:
+        spacing = np.median(cKDTree(p.target).query(p.target, k=2)[0][:, 1])
+        d, _ = cKDTree(p.target).query(p.T_target_source.apply(p.source))
+        assert np.median(d) < 2 * spacing  # the truth puts the source on the target
+        assert not np.allclose(p.T_target_source.R, np.eye(3))
+    # two regions of one cloud differ; the file is only read
+    assert not np.allclose(pairs[0].target.mean(0), pairs[1].target.mean(0))
+    assert path.read_bytes() == before
+
+
+def test_missing_own_cloud_is_a_config_error_naming_it(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="data.clouds") as exc:
+        load_train_config(None, "rpmnet", [f"data.clouds=[{tmp_path / 'nope.laz'}]"])
+    assert "nope.laz" in str(exc.value)
+
+
+def test_unreadable_own_cloud_is_an_input_error_naming_it(tmp_path: Path) -> None:
+    from fusion.errors import InputError
+    from fusion.registration.learned.data import PairSpec, held_out_pairs
+
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 99\n")
+    with pytest.raises(InputError, match="broken.ply"):
+        held_out_pairs(1, PairSpec(clouds=[str(bad)], cloud_probability=1.0), 0)
+
+
+@pytest.mark.slow
+def test_fine_tuning_on_own_clouds_starts_from_the_weights(tmp_path: Path) -> None:
+    import torch
+
+    from fusion.registration.learned.checkpoint import load_model, save_checkpoint
+    from fusion.registration.learned.hparams import RpmNetHParams
+    from fusion.registration.learned.models import build_model
+    from fusion.registration.learned.training import train
+
+    scan = _scan(tmp_path, ".ply")
+    hp = RpmNetHParams(neighbours=6, width=8, points=48, iterations=2)
+    torch.manual_seed(1)
+    save_checkpoint(tmp_path / "init.pt", build_model(hp), hp, train_config={}, step=7, metrics={})
+    overrides = [
+        *TINY,
+        "max_steps=2",
+        "learning_rate=1e-9",  # the weights barely move: the start must be init.pt's
+        f"init_weights={tmp_path / 'init.pt'}",
+        f"data.clouds=[{scan}]",
+        "data.region_points=2000",
+    ]
+    cfg = load_train_config(None, "rpmnet", overrides)
+    train(cfg, tmp_path / "run")
+    tuned, data = load_model(tmp_path / "run" / "last.pt", "rpmnet")
+    init, _ = load_model(tmp_path / "init.pt", "rpmnet")
+    assert data["hparams"]["neighbours"] == 6  # the checkpoint's shape, not the config's
+    for a, b in zip(tuned.state_dict().values(), init.state_dict().values(), strict=True):
+        assert torch.allclose(a, b, atol=1e-6)

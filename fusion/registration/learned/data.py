@@ -2,14 +2,20 @@
 (bench, statue, crate of :mod:`fusion.synth.meshes`, random sizes) and small procedural scenes
 (boxes, ellipsoids and cylinders on a floor patch): surface samples of the same meshes drawn
 independently for source and target, then partial cropping, density change, noise and a
-random similarity. Numpy only (no torch)."""
+random similarity. Pairs can also be cut from the user's own point clouds (``clouds``): a
+random region of a random cloud, split into two disjoint random halves. Numpy only (no
+torch)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
+from scipy.spatial import cKDTree
 
 from fusion.config import StrictModel
 from fusion.geometry import random_rotation, rotation_from_quaternion
@@ -43,6 +49,26 @@ class PairSpec(StrictModel):
     """Translation range of the random similarity, in object sizes."""
     scale_range: tuple[float, float] = (0.2, 5.0)
     """Log-uniform range of the random scale."""
+    clouds: list[str] = Field(default_factory=list)
+    """Your own point clouds (any format fusion reads: PLY, LAS/LAZ, PCD, E57, ...) to cut
+    pairs from, besides or instead of the synthetic shapes. A pair's "object" is the
+    `region_points` points nearest a random point of a random cloud; source and target are
+    drawn from two disjoint random halves of it, then cropped, resampled, noised and moved
+    as above. Validation pairs come from the same clouds (other regions and draws)."""
+    cloud_probability: float = Field(default=1.0, ge=0, le=1)
+    """Share of the pairs cut from `clouds` (when there are any); the rest are synthetic."""
+    region_points: int = Field(default=20_000, gt=100)
+    """Points of the region a pair is cut from (set it to an object's worth of your scans)."""
+    cloud_max_points: int = Field(default=1_000_000, gt=100)
+    """Each cloud is read (evenly thinned, in bounded memory) to at most this many points."""
+
+    @field_validator("clouds")
+    @classmethod
+    def _clouds_exist(cls, paths: list[str]) -> list[str]:
+        missing = [p for p in paths if not Path(p).expanduser().is_file()]
+        if missing:
+            raise ValueError(f"no such file: {', '.join(missing)} (a point cloud fusion reads)")
+        return [str(Path(p).expanduser()) for p in paths]
 
 
 @dataclass
@@ -149,15 +175,54 @@ def _rotation(rng: np.random.Generator, max_deg: float) -> np.ndarray:
     return rotation_from_quaternion((np.cos(half), *(np.sin(half) * axis)))
 
 
+@lru_cache(maxsize=8)
+def _load_cloud(path: str, max_points: int) -> tuple[F64, cKDTree]:
+    """The points of ``path`` (thinned to ``max_points``) and their KD-tree, read once.
+
+    Raises:
+        InputError: the file cannot be read (names it).
+    """
+    from fusion.errors import InputError
+    from fusion.registration.reading import read_points
+
+    xyz = read_points(path, max_points=max_points).xyz
+    if len(xyz) < 100:
+        raise InputError(path, f"{len(xyz)} points", expected="at least 100 points to cut pairs")
+    return xyz, cKDTree(xyz)
+
+
+def _cloud_sampler(
+    rng: np.random.Generator, spec: PairSpec
+) -> tuple[Callable[[int], F64], Callable[[int], F64]]:
+    """Samplers (count → points) of target and source from a random region of a random one
+    of ``spec.clouds``: two disjoint random halves of its ``region_points`` points."""
+    xyz, tree = _load_cloud(spec.clouds[int(rng.integers(len(spec.clouds)))], spec.cloud_max_points)
+    k = min(spec.region_points, len(xyz))
+    _, idx = tree.query(xyz[int(rng.integers(len(xyz)))], k=k)
+    region = xyz[rng.permutation(np.atleast_1d(idx))]
+    halves = region[: k // 2], region[k // 2 :]
+
+    def draw(half: F64) -> Callable[[int], F64]:
+        # no repeats (a repeated point is its own nearest neighbour): at most the half
+        return lambda n: half[rng.choice(len(half), min(n, len(half)), replace=False)]
+
+    return draw(halves[0]), draw(halves[1])
+
+
 def make_pair(rng: np.random.Generator, spec: PairSpec) -> Pair:
-    """One pair: source = cropped, resampled, noisy copy of the mesh in a random similarity
-    frame; target = an independent sample of the same mesh, lightly cropped, metric."""
-    mesh = random_mesh(rng, spec)
+    """One pair: source = cropped, resampled, noisy copy of the mesh (or a region of one of
+    ``spec.clouds``) in a random similarity frame; target = an independent sample of the same
+    surface, lightly cropped, metric."""
+    if spec.clouds and rng.random() < spec.cloud_probability:
+        sample_t, sample_s = _cloud_sampler(rng, spec)
+    else:
+        mesh = random_mesh(rng, spec)
+        sample_t = sample_s = lambda n: sample_surface(mesh, n, rng)
     n_t = int(rng.integers(*spec.sample_points))
     ratio = np.exp(rng.uniform(-np.log(spec.density_ratio), np.log(spec.density_ratio)))
     n_s = max(200, int(n_t * ratio))
-    tgt = _crop(sample_surface(mesh, n_t, rng), rng.uniform(spec.target_crop, 1.0), rng)
-    src = _crop(sample_surface(mesh, n_s, rng), rng.uniform(spec.min_overlap, 1.0), rng)
+    tgt = _crop(sample_t(n_t), rng.uniform(spec.target_crop, 1.0), rng)
+    src = _crop(sample_s(n_s), rng.uniform(spec.min_overlap, 1.0), rng)
     size = float(np.linalg.norm(tgt.max(0) - tgt.min(0)))
     tgt = tgt + rng.normal(0, rng.uniform(0, spec.max_noise) * size, tgt.shape)
     src = src + rng.normal(0, rng.uniform(0, spec.max_noise) * size, src.shape)

@@ -40,6 +40,11 @@ class _TrainConfig(StrictModel):
     """Validate, log a row and write `last.pt` every this many steps."""
     device: Literal["auto", "cpu", "cuda"] = "cpu"
     """Where training runs."""
+    init_weights: str | None = None
+    """Start from the weights of this checkpoint instead of a random network, e.g.
+    `data_samples/models/rpmnet.pt` to fine-tune the committed model on your own clouds
+    (`data.clouds`); its hyper-parameters replace `hparams`. Relative paths: the working
+    directory, then the repository. Ignored when resuming (`last.pt` holds the weights)."""
     out_dir: str = "runs/train"
     """Output folder: `last.pt` (resumable), `best.pt` (best validation), `log.csv`,
     `curves.png`, `train_config.yaml`. The CLI's `--out` overrides it."""

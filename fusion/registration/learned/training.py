@@ -15,7 +15,8 @@ import torch
 import yaml
 
 from fusion.progress import progress_enabled
-from fusion.registration.learned.checkpoint import read_checkpoint, save_checkpoint
+from fusion.registration.learned.checkpoint import load_model, read_checkpoint, save_checkpoint
+from fusion.registration.learned.common import resolve_weights
 from fusion.registration.learned.data import held_out_pairs, make_pair, network_batch
 from fusion.registration.learned.hparams import RpmNetHParams
 from fusion.registration.learned.models import DeepGMR, RPMNet, build_model, count_parameters
@@ -133,12 +134,21 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> dic
     torch.set_num_threads(cfg.threads)
     device = select_device(cfg.device)
     torch.manual_seed(cfg.seed)
-    model = build_model(cfg.hparams).to(device)
+    resuming = resume and (out / "last.pt").is_file()
+    if cfg.init_weights is not None:  # its shape, also when resuming (last.pt has it too)
+        model, data = load_model(resolve_weights(cfg.init_weights, cfg.model), cfg.model)
+        cfg = cfg.model_copy(update={"hparams": type(cfg.hparams).model_validate(data["hparams"])})
+        model.train()
+        if not resuming:
+            log.info("starting from the weights of %s (step %d)", cfg.init_weights, data["step"])
+    else:
+        model = build_model(cfg.hparams)
+    model = model.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
     step, elapsed0, best = 0, 0.0, math.inf
     cfg_dict = cfg.model_dump(mode="json")
     csv_path = out / "log.csv"
-    if resume and (out / "last.pt").is_file():
+    if resuming:
         data = read_checkpoint(out / "last.pt", cfg.model)
         model.load_state_dict(data["state_dict"])
         opt.load_state_dict(data["optimizer"])
