@@ -17,8 +17,9 @@ hparams:
   neighbours: 12
   width: 48
   points: 512
+  dilation: 4                 # neighbourhoods: every 4th of the 48 nearest
   train_iterations: 2
-  iterations: 4
+  iterations: 3               # at inference: 3 keep 1,024-point pairs under 50 ms
   sinkhorn_iterations: 5
 data:
   min_overlap: 0.6

@@ -10,6 +10,7 @@ val_pairs: 48
 val_seed: 10001
 val_every: 50
 device: cpu
+init_weights: null
 out_dir: runs/train/rpmnet
 model: rpmnet
 hparams:
@@ -17,6 +18,7 @@ hparams:
   neighbours: 12
   width: 48
   points: 512
+  dilation: 4
   train_iterations: 2
   iterations: 4
   sinkhorn_iterations: 5
@@ -35,3 +37,7 @@ data:
   scale_range:
   - 0.2
   - 5.0
+  clouds: []
+  cloud_probability: 1.0
+  region_points: 20000
+  cloud_max_points: 1000000

@@ -36,6 +36,9 @@ class RpmNetHParams(StrictModel):
     """Feature width."""
     points: int = Field(default=512, gt=16)
     """Points per cloud the network is trained on (and, by default, run on)."""
+    dilation: int = Field(default=1, gt=0)
+    """Neighbourhoods of every d-th of the k·d nearest points: d times the reach for the
+    same cost (1: the k nearest)."""
     train_iterations: int = Field(default=2, gt=0)
     """Correspondence / SVD iterations in training."""
     iterations: int = Field(default=5, gt=0)

@@ -343,8 +343,8 @@ class RPMNet(nn.Module):
     ) -> list[dict[str, Tensor]]:
         """Register source (B, N, 3) onto target (B, M, 3); one dict (s, R, t, perm, beta,
         alpha) per iteration, each transform absolute (normalised source → target)."""
-        k = self.hp.neighbours
-        idx_s, idx_t = knn(xs, k), knn(xt, k)
+        k, d = self.hp.neighbours, self.hp.dilation
+        idx_s, idx_t = knn(xs, k * d)[..., ::d], knn(xt, k * d)[..., ::d]
         with torch.no_grad():
             ns, nt = pca_normals(xs, idx_s), pca_normals(xt, idx_t)
         ft = self.features(xt, nt, idx_t)
