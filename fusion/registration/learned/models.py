@@ -271,8 +271,8 @@ def sinkhorn(log_a: Tensor, iterations: int) -> Tensor:
     if torch.is_grad_enabled():
         # Affinities more than 50 below their row's best (or the slack's 0) are raised to
         # that (e^−50 is nothing next to the row's 1): the exponentials inside logsumexp and
-        # its gradient would otherwise be subnormal once β has sharpened the matches, and
-        # train 5× slower.
+        # its gradient would otherwise be subnormal once β has sharpened the matches: a
+        # training step took 0.88 s instead of 0.33 s.
         floor = log_a.detach().amax(dim=2, keepdim=True).clamp(min=0.0) - 50.0
         x = F.pad(torch.maximum(log_a, floor), (0, 1, 0, 1), value=0.0)
         for _ in range(iterations):
