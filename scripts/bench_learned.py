@@ -1,6 +1,6 @@
 """Benchmark of the learned registrators against FPFH + RANSAC and ICP on held-out pairs.
 
-    .venv/bin/python scripts/bench_learned.py            # 60 pairs, about 2 minutes
+    .venv/bin/python scripts/bench_learned.py            # 60 pairs, about 4 minutes
 
 Pairs: synthetic objects and small scenes (fusion.registration.learned.data, seed 20000: a
 stream neither training nor validation draws; 3000-6000 target points), any rotation,
@@ -8,10 +8,14 @@ partial overlap (source keeps 60-100 %), noise up to 1 % of the object size, den
 to 3, scale 0.2-5. Each method chain runs on the same pairs from the identity (icp:
 point-to-point with scale; icp_plane: point-to-plane with scale; "icp + icp_plane": the
 two in turn, as a registration's fine chain does; resolution 1.5 × the target's median
-spacing). Errors: rotation (deg), translation at the source centroid (share
-of the object's size), scale (share); success: rot < 1°, trans < 1 %, scale < 1 %.
-Then each network alone on as many pairs with rotations up to 45° (RPM-Net's regime), and
-each network's time on 1,024 points per cloud. Writes bench_out/bench_learned.json.
+spacing). Errors: rotation (deg), translation at the source centroid (share of the object's
+size), scale (share), each against the pair's equivalent truth nearest in rotation: a box or
+a bench looks the same after a half turn, so each of its self-symmetries S gives an equally
+true answer S ∘ T (fusion.metrics.symmetry; the "1 truth" column scores against the plain
+truth alone). Success: rot < 1°, trans < 1 %, scale < 1 %. Then each network alone on as
+many pairs with rotations up to 45° (RPM-Net's regime) and at full overlap (DeepGMR's, as
+in its paper), and each network's time on 1,024 points per cloud. Writes
+bench_out/bench_learned.json.
 """
 
 from __future__ import annotations
@@ -26,7 +30,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _bench_common import REPO, print_table, write_json
-from _register_pairs import errors
+
+from fusion.metrics.registration_error import transform_error
+from fusion.metrics.symmetry import symmetric_transform_error
+from fusion.registration.learned.data import Pair, PairSpec
+
+SPEC = PairSpec(sample_points=(3000, 6000), symmetry_points=4000)
+"""The benchmark's pairs (symmetries from a denser sample than training's)."""
 
 ICP = {"type": "icp_point_to_point", "with_scale": True}
 PLANE = {"type": "icp_point_to_plane", "with_scale": True}
@@ -48,6 +58,19 @@ METHODS: dict[str, list[dict[str, Any]]] = {
 """Each method is a chain: the first step from the identity, each next from the previous."""
 
 
+def pair_errors(T: Any, p: Pair) -> dict[str, float]:
+    """Errors of ``T`` against the pair's equivalent truth nearest in rotation (its object's
+    self-symmetries: a box seen after a half turn is the same box), and the rotation error
+    against the plain truth (``rot_one_truth_deg``)."""
+    e, _ = symmetric_transform_error(T, p.T_target_source, p.symmetries, p.source.mean(axis=0))
+    return {
+        "rot_deg": e.rotation_deg,
+        "trans_rel": e.translation / p.object_size,
+        "scale_rel": e.scale_rel,
+        "rot_one_truth_deg": transform_error(T, p.T_target_source).rotation_deg,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run every method on the pairs; print the table; write the JSON."""
     ap = argparse.ArgumentParser(description=__doc__)
@@ -62,12 +85,13 @@ def main(argv: list[str] | None = None) -> int:
 
     from fusion.errors import FusionError
     from fusion.registration import build_registrator
-    from fusion.registration.learned.data import PairSpec, held_out_pairs
+    from fusion.registration.learned.data import held_out_pairs
     from fusion.registration.preprocess import median_spacing
     from fusion.types import Sim3
 
     torch.set_num_threads(2)
-    pairs = held_out_pairs(args.pairs, PairSpec(sample_points=(3000, 6000)), args.seed)
+    pairs = held_out_pairs(args.pairs, SPEC, args.seed)
+    n_sym = sum(len(p.symmetries) > 1 for p in pairs)
     # First, before Open3D's thread pool (RANSAC, normals) has run: its idle threads spin for
     # a while after each parallel region and would be timed along with the networks.
     speed = inference_times(pairs[0], args.repeats)
@@ -89,9 +113,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name} pair {i}: {exc}", file=sys.stderr)
             dt = time.perf_counter() - t0
             e = (
-                errors(T, p.T_target_source, p.source, p.object_size)
+                pair_errors(T, p)
                 if T is not None
                 else {"rot_deg": 180.0, "trans_rel": 1.0, "scale_rel": 1.0}
+                | {"rot_one_truth_deg": 180.0}
             )
             ok = e["rot_deg"] < 1.0 and e["trans_rel"] < 0.01 and e["scale_rel"] < 0.01
             recs.append({**e, "success": ok, "time_s": dt, "network_s": net})
@@ -103,6 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         per_pair[name] = recs
         rot = np.array([r["rot_deg"] for r in recs])
+        rot1 = np.array([r["rot_one_truth_deg"] for r in recs])
         nets = [r["network_s"] for r in recs if r["network_s"]]
         rows.append(
             {
@@ -110,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                 "success": float(np.mean([r["success"] for r in recs])),
                 "rot_lt5": float(np.mean(rot < 5.0)),
                 "rot_median_deg": float(np.median(rot)),
+                "rot_median_one_truth_deg": float(np.median(rot1)),
                 "trans_median_pct": 100 * float(np.median([r["trans_rel"] for r in recs])),
                 "scale_median_pct": 100 * float(np.median([r["scale_rel"] for r in recs])),
                 "time_mean_s": float(np.mean([r["time_s"] for r in recs])),
@@ -117,8 +144,9 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
     print(
-        f"\n{args.pairs} held-out pairs (seed {args.seed}); success: rot < 1°, trans < 1 % "
-        "of object size, scale < 1 %\n"
+        f"\n{args.pairs} held-out pairs (seed {args.seed}; {n_sym} of symmetric objects); "
+        "errors against the nearest equivalent truth (1 truth: against the plain one); "
+        "success: rot < 1°, trans < 1 % of object size, scale < 1 %\n"
     )
     print_table(
         rows,
@@ -127,21 +155,33 @@ def main(argv: list[str] | None = None) -> int:
             ("success", "success", ".0%"),
             ("rot_lt5", "rot<5°", ".0%"),
             ("rot_median_deg", "rot med (°)", ".2f"),
+            ("rot_median_one_truth_deg", "1 truth (°)", ".2f"),
             ("trans_median_pct", "trans med (%)", ".2f"),
             ("scale_median_pct", "scale med (%)", ".2f"),
             ("time_mean_s", "time/pair (s)", ".3f"),
             ("network_mean_s", "network (s)", ".3f"),
         ],
     )
-    moderate = moderate_rotations(args.pairs, args.seed + 1)
+    moderate = networks_alone(
+        args.pairs, args.seed + 1, {"max_rotation_deg": 45.0}, "with rotations up to 45°"
+    )
+    full = networks_alone(
+        args.pairs,
+        args.seed + 2,
+        {"min_overlap": 1.0, "target_crop": 1.0},
+        "at full overlap (any rotation; noise, density change, independent samples)",
+    )
     write_json(
         args.out,
         {
             "pairs": args.pairs,
             "seed": args.seed,
+            "symmetric_pairs": n_sym,
+            "symmetries_deg": [[S.rotation_angle_deg() for S in p.symmetries] for p in pairs],
             "summary": rows,
             "per_pair": per_pair,
             "moderate_rotations": moderate,
+            "full_overlap": full,
             "inference_1024": speed,
             "torch_threads": torch.get_num_threads(),
         },
@@ -149,42 +189,41 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def moderate_rotations(n: int, seed: int) -> list[dict[str, Any]]:
-    """Each network alone on ``n`` held-out pairs with rotations up to 45° (RPM-Net's regime):
+def networks_alone(n: int, seed: int, spec: dict[str, Any], title: str) -> list[dict[str, Any]]:
+    """Each network alone on ``n`` held-out pairs of the benchmark's spec changed by ``spec``
+    (rotations up to 45°: RPM-Net's regime; full overlap: DeepGMR's, as in its paper):
     median rotation error and share under 3° / 5°; prints a table."""
     from fusion.registration import build_registrator
-    from fusion.registration.learned.data import PairSpec, held_out_pairs
+    from fusion.registration.learned.data import held_out_pairs
     from fusion.types import Sim3
 
-    pairs = held_out_pairs(n, PairSpec(sample_points=(3000, 6000), max_rotation_deg=45.0), seed)
+    pairs = held_out_pairs(n, SPEC.model_copy(update=spec), seed)
     rows = []
     for name in ("deepgmr", "rpmnet"):
-        reg = build_registrator({"type": name})
-        rot = np.array(
-            [
-                (
-                    reg.register(
-                        p.source, p.target, Sim3.identity(), seed=i
-                    ).T_target_source.inverse()
-                    @ p.T_target_source
-                ).rotation_angle_deg()
-                for i, p in enumerate(pairs)
-            ]
-        )
+        reg, T0 = build_registrator({"type": name}), Sim3.identity()
+        errs = [
+            pair_errors(reg.register(p.source, p.target, T0, seed=i).T_target_source, p)
+            for i, p in enumerate(pairs)
+        ]
+        rot = np.array([e["rot_deg"] for e in errs])
+        rot1 = np.array([e["rot_one_truth_deg"] for e in errs])
         rows.append(
             {
                 "method": name,
                 "rot_median_deg": float(np.median(rot)),
+                "rot_median_one_truth_deg": float(np.median(rot1)),
                 "rot_lt3": float(np.mean(rot < 3.0)),
                 "rot_lt5": float(np.mean(rot < 5.0)),
             }
         )
-    print(f"\n{n} held-out pairs with rotations up to 45° (seed {seed}), network alone\n")
+    n_sym = sum(len(p.symmetries) > 1 for p in pairs)
+    print(f"\n{n} held-out pairs {title} (seed {seed}; {n_sym} symmetric), network alone\n")
     print_table(
         rows,
         [
             ("method", "method", "s"),
             ("rot_median_deg", "rot med (°)", ".2f"),
+            ("rot_median_one_truth_deg", "1 truth (°)", ".2f"),
             ("rot_lt3", "rot<3°", ".0%"),
             ("rot_lt5", "rot<5°", ".0%"),
         ],

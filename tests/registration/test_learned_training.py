@@ -35,7 +35,11 @@ def test_a_few_steps_write_checkpoints_and_resume(model: str, tmp_path: Path) ->
     from fusion.registration.learned.checkpoint import load_model
     from fusion.registration.learned.training import train
 
-    extra = ["hparams.components=4"] if model == "deepgmr" else ["hparams.iterations=2"]
+    extra = (  # deepgmr: with the objects' symmetries (the pool, the nearest-truth loss)
+        ["hparams.components=4", "data.symmetry_points=500"]
+        if model == "deepgmr"
+        else ["hparams.iterations=2"]
+    )
     cfg = load_train_config(None, model, [*TINY, *extra])
     summary = train(cfg, tmp_path)
     assert summary["steps"] == 4
@@ -158,7 +162,7 @@ def test_fine_tuning_on_own_clouds_starts_from_the_weights(tmp_path: Path) -> No
     from fusion.registration.learned.training import train
 
     scan = _scan(tmp_path, ".ply")
-    hp = RpmNetHParams(neighbours=6, width=8, points=48, iterations=2)
+    hp = RpmNetHParams(neighbours=6, width=12, points=48, iterations=2)
     torch.manual_seed(1)
     save_checkpoint(tmp_path / "init.pt", build_model(hp), hp, train_config={}, step=7, metrics={})
     overrides = [
@@ -168,11 +172,85 @@ def test_fine_tuning_on_own_clouds_starts_from_the_weights(tmp_path: Path) -> No
         f"init_weights={tmp_path / 'init.pt'}",
         f"data.clouds=[{scan}]",
         "data.region_points=2000",
+        "hparams.points=64",  # does not shape the network: the config's goes
+        "hparams.iterations=3",
     ]
     cfg = load_train_config(None, "rpmnet", overrides)
     train(cfg, tmp_path / "run")
     tuned, data = load_model(tmp_path / "run" / "last.pt", "rpmnet")
     init, _ = load_model(tmp_path / "init.pt", "rpmnet")
-    assert data["hparams"]["neighbours"] == 6  # the checkpoint's shape, not the config's
+    # the checkpoint's shape, not the config's; the config's point and iteration counts
+    assert data["hparams"]["neighbours"] == 6 and data["hparams"]["width"] == 12
+    assert data["hparams"]["points"] == 64 and data["hparams"]["iterations"] == 3
     for a, b in zip(tuned.state_dict().values(), init.state_dict().values(), strict=True):
         assert torch.allclose(a, b, atol=1e-6)
+
+
+def test_symmetric_objects_carry_their_equivalent_truths() -> None:
+    """Each twin truth puts the source on the target as well as the plain one; the batch
+    pads the truths of pairs with fewer twins with their plain truth."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from fusion.registration.learned.data import PairSpec, held_out_pairs, network_batch
+
+    spec = PairSpec(
+        max_noise=0.0, floor_probability=0.0, scene_probability=0.0, symmetry_points=2000
+    )
+    pairs = held_out_pairs(12, spec, 8)
+    twins = [p for p in pairs if len(p.symmetries) > 1]
+    assert twins and len(twins) < len(pairs)  # boxes and benches have, statues not
+    for p in twins:
+        tree = cKDTree(p.target)
+        spacing = np.median(tree.query(p.target, k=2)[0][:, 1])
+        for T in p.truths()[1:]:
+            assert (T.inverse() @ p.T_target_source).rotation_angle_deg() > 80.0
+            assert np.median(tree.query(T.apply(p.source))[0]) < 2 * spacing
+    *_, s, R, t = network_batch(pairs, 64, np.random.default_rng(0))
+    k = max(len(p.symmetries) for p in pairs)
+    assert s.shape == (12, k) and R.shape == (12, k, 3, 3) and t.shape == (12, k, 3)
+    plain = next(i for i, p in enumerate(pairs) if len(p.symmetries) == 1)
+    assert np.allclose(R[plain], R[plain][0]) and np.allclose(t[plain], t[plain][0])
+    none = held_out_pairs(12, spec.model_copy(update={"symmetry_points": 0}), 8)
+    assert all(len(p.symmetries) == 1 for p in none)
+    assert np.array_equal(none[3].source, pairs[3].source)  # the same stream either way
+
+
+def test_the_object_pool_depends_on_the_step_alone() -> None:
+    """A resumed run (an empty pool) sees the objects a straight run saw at that step."""
+    import numpy as np
+
+    from fusion.registration.learned.data import ObjectPool, PairSpec
+
+    spec = PairSpec(symmetry_points=500)
+    straight = ObjectPool(spec, seed=1, slots=4, steps_per_object=3)
+    for step in range(7):
+        seen = [straight.draw(np.random.default_rng([1, step]), step) for _ in range(3)]
+    resumed = ObjectPool(spec, seed=1, slots=4, steps_per_object=3)
+    again = [resumed.draw(np.random.default_rng([1, 6]), 6) for _ in range(3)]
+    for (m1, s1), (m2, s2) in zip(seen, again, strict=True):
+        assert np.array_equal(m1[0], m2[0]) and len(s1) == len(s2)
+    # objects are renewed: step 0's and step 6's slot-0 objects differ
+    first = ObjectPool(spec, seed=1, slots=1, steps_per_object=3)
+    a = first.draw(np.random.default_rng(0), 0)[0][0]
+    assert first.draw(np.random.default_rng(0), 2)[0][0] is a
+    assert not np.array_equal(first.draw(np.random.default_rng(0), 6)[0][0], a)
+
+
+def test_the_loss_is_taken_against_the_nearest_truth() -> None:
+    """A network output equal to a twin truth costs what it costs against that twin alone."""
+    import torch
+
+    from fusion.registration.learned.models import nearest_truth_loss
+
+    s = torch.ones(2, 3)
+    R = torch.eye(3).expand(2, 3, 3, 3).clone()
+    t = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [2, 0, 0]], [[5.0, 0, 0], [0, 0, 0], [0, 0, 0]]])
+    estimate = torch.tensor([[1.0, 0, 0], [0, 0, 0]])
+
+    def against(T: tuple[torch.Tensor, torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        return (T[2] - estimate).norm(dim=-1)
+
+    assert torch.equal(nearest_truth_loss(against, (s, R, t)), torch.tensor([0.0, 0.0]))
+    one = nearest_truth_loss(against, (s[:, 0], R[:, 0], t[:, 0]))
+    assert torch.equal(one, torch.tensor([1.0, 5.0]))

@@ -30,7 +30,8 @@ class _LearnedConfig(RegistratorConfig):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """Where the network runs; `auto`: CUDA when available, else the CPU."""
     points: int | None = Field(default=None, gt=16)
-    """Points per cloud the network sees (random subset); null: the model's training count."""
+    """Points per cloud the network sees (random subset); null: the model's inference default
+    (its `inference_points`, else its training count)."""
     refine: SerializeAsAny[RegistratorConfig] | None = None
     """A classical step run after the network from its result, e.g. `{type:
     icp_point_to_point, with_scale: true}`; null: none (in a registration the fine chain

@@ -61,6 +61,14 @@ class PairSpec(StrictModel):
     """Points of the region a pair is cut from (set it to an object's worth of your scans)."""
     cloud_max_points: int = Field(default=1_000_000, gt=100)
     """Each cloud is read (evenly thinned, in bounded memory) to at most this many points."""
+    symmetry_points: int = Field(default=0, ge=0)
+    """Points of the whole-surface sample in which each synthetic object's self-symmetries
+    are found (:func:`fusion.metrics.symmetry.self_symmetries`): the equivalent truths a
+    pair is scored against, in the loss and the validation figures (a box without its
+    bottom looks the same after a half turn). 0 (default, as the committed models were
+    trained): one truth per pair. 2000 is enough for training (the benchmark uses 4000);
+    the search costs about 50 ms an object, so training then shares each object among
+    several pairs (:class:`ObjectPool`). Pairs cut from `clouds` have one truth."""
 
     @field_validator("clouds")
     @classmethod
@@ -74,12 +82,19 @@ class PairSpec(StrictModel):
 @dataclass
 class Pair:
     """source (N, 3) in its own frame, target (M, 3), truth ``T_target_source``, object size
-    (target units: the target's bounding-box diagonal)."""
+    (target units: the target's bounding-box diagonal), and the object's self-symmetries in
+    the target frame (identity first): ``S @ T_target_source`` for each is an equally true
+    answer."""
 
     source: F64
     target: F64
     T_target_source: Sim3
     object_size: float
+    symmetries: tuple[Sim3, ...] = (Sim3.identity(),)
+
+    def truths(self) -> list[Sim3]:
+        """The equivalent truths ``S @ T_target_source``, the plain truth first."""
+        return [S @ self.T_target_source for S in self.symmetries]
 
 
 def _merge(meshes: list[Mesh]) -> Mesh:
@@ -209,14 +224,61 @@ def _cloud_sampler(
     return draw(halves[0]), draw(halves[1])
 
 
-def make_pair(rng: np.random.Generator, spec: PairSpec) -> Pair:
+SynthObject = tuple[Mesh, tuple[Sim3, ...]]
+"""A synthetic object's mesh and its self-symmetries (identity first)."""
+
+
+def random_object(rng: np.random.Generator, spec: PairSpec) -> SynthObject:
+    """A random mesh (:func:`random_mesh`) and its self-symmetries."""
+    mesh = random_mesh(rng, spec)
+    return mesh, _symmetries(mesh, spec.symmetry_points)
+
+
+class ObjectPool:
+    """Synthetic objects shared by the pairs of nearby training steps.
+
+    Finding an object's symmetries costs about 25 ms, eight times the rest of a pair, so each
+    object serves about ``8 × steps_per_object / slots`` pairs of a batch of 8 (each pair
+    with its own sampling, crops, noise, density and pose). Slot ``k`` holds one object from
+    step ``e × steps_per_object − offset_k`` to the next such step (the offsets stagger the
+    renewals), drawn from ``(seed, k, e)`` alone: which objects a step sees depends only on
+    the seed and the step, so a resumed run sees the same pairs.
+    """
+
+    def __init__(
+        self, spec: PairSpec, seed: int, *, slots: int = 64, steps_per_object: int = 64
+    ) -> None:
+        self.spec, self.seed = spec, seed
+        self.slots, self.steps = slots, steps_per_object
+        self._objects: dict[tuple[int, int], SynthObject] = {}
+
+    def draw(self, rng: np.random.Generator, step: int) -> SynthObject:
+        """An object for a pair of training step ``step``."""
+        k = int(rng.integers(self.slots))
+        key = (k, (step + k * self.steps // self.slots) // self.steps)
+        if key not in self._objects:
+            for old in [o for o in self._objects if o[0] == k]:
+                del self._objects[old]
+            self._objects[key] = random_object(
+                np.random.default_rng([self.seed, 104729, *key]), self.spec
+            )
+        return self._objects[key]
+
+
+def make_pair(
+    rng: np.random.Generator,
+    spec: PairSpec,
+    objects: Callable[[np.random.Generator], SynthObject] | None = None,
+) -> Pair:
     """One pair: source = cropped, resampled, noisy copy of the mesh (or a region of one of
     ``spec.clouds``) in a random similarity frame; target = an independent sample of the same
-    surface, lightly cropped, metric."""
+    surface, lightly cropped, metric. ``objects``: where the synthetic objects come from
+    (default: a new one, :func:`random_object`)."""
+    symmetries: tuple[Sim3, ...] = (Sim3.identity(),)
     if spec.clouds and rng.random() < spec.cloud_probability:
         sample_t, sample_s = _cloud_sampler(rng, spec)
     else:
-        mesh = random_mesh(rng, spec)
+        mesh, symmetries = (objects or (lambda r: random_object(r, spec)))(rng)
         sample_t = sample_s = lambda n: sample_surface(mesh, n, rng)
     n_t = int(rng.integers(*spec.sample_points))
     ratio = np.exp(rng.uniform(-np.log(spec.density_ratio), np.log(spec.density_ratio)))
@@ -232,27 +294,41 @@ def make_pair(rng: np.random.Generator, spec: PairSpec) -> Pair:
     t = rng.uniform(-1, 1, 3) * spec.translation * size
     # T_source_target: rotate about the target centroid, then scale and shift.
     T_st = Sim3(1.0 / scale, np.eye(3), t) @ Sim3(1.0, R, c - R @ c)
-    return Pair(T_st.apply(src), tgt, T_st.inverse(), size)
+    return Pair(T_st.apply(src), tgt, T_st.inverse(), size, symmetries)
+
+
+def _symmetries(mesh: Mesh, points: int) -> tuple[Sim3, ...]:
+    """Self-symmetries of ``mesh`` (its frame is the target's) from an even sample of
+    ``points`` of its whole surface (its own generator: the pair stream stays as it was);
+    ``points`` 0: the identity alone."""
+    from fusion.metrics.symmetry import self_symmetries
+
+    if not points:
+        return (Sim3.identity(),)
+    return tuple(self_symmetries(sample_surface(mesh, points, np.random.default_rng(0))))
 
 
 def network_batch(
     pairs: list[Pair], points: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Network inputs of ``pairs`` as at inference (random ``points`` per cloud, normalised):
-    source (B, P, 3) and target (B, P, 3) float32, and the normalised truth scale (B,),
-    R (B, 3, 3), t (B, 3)."""
-    xs, xt, ss, Rs, ts = [], [], [], [], []
+    source (B, P, 3) and target (B, P, 3) float32, and the K equivalent truths of each pair
+    in the normalised frames (:meth:`Pair.truths`; K the most of any pair, the others
+    repeat their plain truth): scale (B, K), R (B, K, 3, 3), t (B, K, 3)."""
+    xs, xt, truths = [], [], []
     for p in pairs:
         a, T_s = normalise(pick_points(p.source, points, rng))
         b, T_t = normalise(pick_points(p.target, points, rng))
-        T = T_t @ p.T_target_source @ T_s.inverse()
         xs.append(a)
         xt.append(b)
-        ss.append(T.scale)
-        Rs.append(T.R)
-        ts.append(T.t)
+        truths.append([T_t @ T @ T_s.inverse() for T in p.truths()])
+    k = max(len(ts) for ts in truths)
+    truths = [ts + [ts[0]] * (k - len(ts)) for ts in truths]
     f = np.float32
-    return (np.stack(xs), np.stack(xt), np.asarray(ss, f), np.asarray(Rs, f), np.asarray(ts, f))
+    ss = np.asarray([[T.scale for T in ts] for ts in truths], f)
+    Rs = np.asarray([[T.R for T in ts] for ts in truths], f)
+    tt = np.asarray([[T.t for T in ts] for ts in truths], f)
+    return np.stack(xs), np.stack(xt), ss, Rs, tt
 
 
 def held_out_pairs(n: int, spec: PairSpec, seed: int) -> list[Pair]:

@@ -23,6 +23,9 @@ class DeepGmrHParams(StrictModel):
     """Channel width of the point MLPs."""
     points: int = Field(default=512, gt=16)
     """Points per cloud the network is trained on (and, by default, run on)."""
+    inference_points: int | None = Field(default=None, gt=16)
+    """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
+    Denser clouds than in training give finer matches (set when the checkpoint is made)."""
 
 
 class RpmNetHParams(StrictModel):
@@ -36,6 +39,9 @@ class RpmNetHParams(StrictModel):
     """Feature width."""
     points: int = Field(default=512, gt=16)
     """Points per cloud the network is trained on (and, by default, run on)."""
+    inference_points: int | None = Field(default=None, gt=16)
+    """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
+    Denser clouds than in training give finer matches (set when the checkpoint is made)."""
     dilation: int = Field(default=1, gt=0)
     """Neighbourhoods of every d-th of the k·d nearest points: d times the reach for the
     same cost (1: the k nearest)."""

@@ -11,6 +11,8 @@ This module imports torch at the top: import it only after
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -77,6 +79,25 @@ def weighted_similarity(
 def apply(s: Tensor, R: Tensor, t: Tensor, x: Tensor) -> Tensor:
     """``s R x + t`` of (B, N, 3) points."""
     return s[:, None, None] * x @ R.transpose(1, 2) + t[:, None]
+
+
+Truths = tuple[Tensor, Tensor, Tensor]
+"""Each pair's K equivalent truths (the object's self-symmetries, see
+:meth:`fusion.registration.learned.data.Pair.truths`): scale (B, K), R (B, K, 3, 3), t (B, K, 3);
+or one truth each: (B,), (B, 3, 3), (B, 3)."""
+
+
+def nearest_truth_loss(
+    against: Callable[[tuple[Tensor, Tensor, Tensor]], Tensor], truths: Truths
+) -> Tensor:
+    """(B,) the least of ``against(truth)`` (a (B,) loss) over each pair's equivalent truths:
+    a symmetric object's pairs are not penalised for landing on a twin of the truth, which
+    no network (nor any method) can tell from it."""
+    s, R, t = truths
+    if s.dim() == 1:
+        return against((s, R, t))
+    per_truth = [against((s[:, k], R[:, k], t[:, k])) for k in range(s.shape[1])]
+    return torch.stack(per_truth, dim=0).min(dim=0).values
 
 
 # --------------------------------------------------------------------------- DeepGMR
@@ -209,26 +230,30 @@ class DeepGMR(nn.Module):
             "gamma_t": gt,
         }
 
-    def loss(
-        self, out: dict[str, Tensor], xs: Tensor, xt: Tensor, T_gt: tuple[Tensor, Tensor, Tensor]
-    ) -> Tensor:
-        """RMS distance between the source mapped by the estimate and by the truth (clamped:
-        a wrong alignment costs the same however wrong), plus the weighted distance of the
-        truly mapped source means to the target means, plus the assignment consistency of each
-        source point with its true nearest target point, plus confident, balanced
-        assignments (low per-point, high per-cloud entropy), plus compact components (their
-        weighted covariance traces, both clouds: without it the consistent partitions it
-        learns are spread over the whole cloud, and their means carry little rotation; in 200 s
-        training runs it took the median rotation error at full overlap from 18° to 11-13°)."""
-        truth = apply(*T_gt, xs)
-        moved = apply(out["s"], out["R"], out["t"], xs)
-        rmse = ((moved - truth) ** 2).sum(-1).mean(1).add(1e-12).sqrt().clamp(max=1.5)
-        mu_true = apply(*T_gt, out["mu_s"])
-        comp = (out["w"] * ((mu_true - out["mu_t"]) ** 2).sum(-1)).sum(1)
+    def loss(self, out: dict[str, Tensor], xs: Tensor, xt: Tensor, truths: Truths) -> Tensor:
+        """Mean over the batch of each pair's loss against the nearest of its equivalent
+        truths (:func:`nearest_truth_loss`): RMS distance between the source mapped by the
+        estimate and by the truth (clamped: a wrong alignment costs the same however wrong),
+        plus the weighted distance of the truly mapped source means to the target means,
+        plus the assignment consistency of each source point with its true nearest target
+        point, plus confident, balanced assignments (low per-point, high per-cloud entropy),
+        plus compact components (their weighted covariance traces, both clouds: without it
+        the consistent partitions it learns are spread over the whole cloud, and their means
+        carry little rotation; in 200 s training runs it took the median rotation error at
+        full overlap from 18° to 11-13°)."""
         gs, gt = out["gamma_s"], out["gamma_t"]
-        nn_idx = torch.cdist(truth, xt).argmin(2)
-        gt_nn = gt.gather(1, nn_idx[..., None].expand(-1, -1, gt.shape[2]))
-        cons = ((gs - gt_nn) ** 2).sum(-1).mean(1)
+        moved = apply(out["s"], out["R"], out["t"], xs)
+
+        def against(T_gt: tuple[Tensor, Tensor, Tensor]) -> Tensor:
+            truth = apply(*T_gt, xs)
+            rmse = ((moved - truth) ** 2).sum(-1).mean(1).add(1e-12).sqrt().clamp(max=1.5)
+            mu_true = apply(*T_gt, out["mu_s"])
+            comp = (out["w"] * ((mu_true - out["mu_t"]) ** 2).sum(-1)).sum(1)
+            nn_idx = torch.cdist(truth, xt).argmin(2)
+            gt_nn = gt.gather(1, nn_idx[..., None].expand(-1, -1, gt.shape[2]))
+            cons = ((gs - gt_nn) ** 2).sum(-1).mean(1)
+            return rmse + comp + cons
+
         ent = -(gs * gs.clamp_min(1e-9).log()).sum(-1).mean(1)
         pi = out["pi_s"]
         ent_pi = -(pi * pi.clamp_min(1e-9).log()).sum(-1)
@@ -236,13 +261,8 @@ class DeepGMR(nn.Module):
             (out[f"pi_{c}"] * out[f"cov_{c}"].diagonal(dim1=2, dim2=3).sum(-1)).sum(1)
             for c in ("s", "t")
         )
-        return (
-            rmse
-            + comp
-            + cons
-            + self.entropy_weight * (ent - ent_pi)
-            + self.compact_weight * compact
-        ).mean()
+        regular = self.entropy_weight * (ent - ent_pi) + self.compact_weight * compact
+        return (nearest_truth_loss(against, truths) + regular).mean()
 
 
 # --------------------------------------------------------------------------- RPM-Net
@@ -376,21 +396,27 @@ class RPMNet(nn.Module):
         self,
         outs: list[dict[str, Tensor]],
         xs: Tensor,
-        T_gt: tuple[Tensor, Tensor, Tensor],
+        truths: Truths,
         inlier_weight: float = 0.01,
     ) -> Tensor:
         """Discounted (0.5 per earlier iteration) mean distance between the source mapped by
-        each iteration's estimate and by the truth, plus the inlier term (matched mass)."""
-        truth = apply(*T_gt, xs)
-        total = xs.new_zeros(())
+        each iteration's estimate and by the truth, the equivalent truth that makes this least
+        (:func:`nearest_truth_loss`), plus the inlier term (matched mass)."""
         n = len(outs)
+        moved = [apply(o["s"], o["R"], o["t"], xs) for o in outs]
+
+        def against(T_gt: tuple[Tensor, Tensor, Tensor]) -> Tensor:
+            truth = apply(*T_gt, xs)
+            return sum(  # type: ignore[return-value]
+                0.5 ** (n - 1 - i) * (m - truth).norm(dim=-1).mean(1) for i, m in enumerate(moved)
+            )
+
+        inlier = xs.new_zeros(())
         for i, o in enumerate(outs):
-            moved = apply(o["s"], o["R"], o["t"], xs)
-            total = total + 0.5 ** (n - 1 - i) * (moved - truth).norm(dim=-1).mean()
             p = o["perm"]
             inl = (1 - p.sum(2)).mean() + (1 - p.sum(1)).mean()
-            total = total + 0.5 ** (n - 1 - i) * inlier_weight * inl
-        return total
+            inlier = inlier + 0.5 ** (n - 1 - i) * inlier_weight * inl
+        return nearest_truth_loss(against, truths).mean() + inlier
 
 
 def build_model(hp: DeepGmrHParams | RpmNetHParams) -> nn.Module:

@@ -49,7 +49,9 @@ class LearnedRegistrator:
         model, data = load_model(self.weights, cfg.type)
         self.model = model.to(self.device)
         self.hparams: dict[str, Any] = dict(data["hparams"])
-        self.points = cfg.points or int(self.hparams["points"])
+        self.points = int(
+            cfg.points or self.hparams.get("inference_points") or self.hparams["points"]
+        )
         self.refine = build_registrator(cfg.refine) if cfg.refine is not None else None
 
     def estimate(self, xs: np.ndarray, xt: np.ndarray) -> tuple[Sim3, dict[str, Any]]:

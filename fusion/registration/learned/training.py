@@ -4,6 +4,7 @@ held-out validation set, resumable checkpoints, a CSV log and a PNG of the curve
 from __future__ import annotations
 
 import csv
+import functools
 import logging
 import math
 import time
@@ -17,7 +18,12 @@ import yaml
 from fusion.progress import progress_enabled
 from fusion.registration.learned.checkpoint import load_model, read_checkpoint, save_checkpoint
 from fusion.registration.learned.common import resolve_weights
-from fusion.registration.learned.data import held_out_pairs, make_pair, network_batch
+from fusion.registration.learned.data import (
+    ObjectPool,
+    held_out_pairs,
+    make_pair,
+    network_batch,
+)
 from fusion.registration.learned.hparams import RpmNetHParams
 from fusion.registration.learned.models import DeepGMR, RPMNet, build_model, count_parameters
 from fusion.registration.learned.train_config import TrainConfig
@@ -36,6 +42,16 @@ LOG_FIELDS = [
     "val_scale_median",
 ]
 """Columns of ``log.csv`` (translation error in normalised units: share of the unit radius)."""
+
+
+RUNTIME_HPARAMS = {
+    "points",
+    "inference_points",
+    "iterations",
+    "train_iterations",
+    "sinkhorn_iterations",
+}
+"""Hyper-parameters that do not shape the weights: a fine-tuning config may change them."""
 
 
 def _tensors(batch: tuple[np.ndarray, ...], device: torch.device) -> list[torch.Tensor]:
@@ -67,17 +83,21 @@ def evaluate(
     model: torch.nn.Module, cfg: TrainConfig, batches: list[list[torch.Tensor]]
 ) -> dict[str, float]:
     """Validation figures over the held-out batches: mean loss, median rotation error (deg),
-    share under 5°, median translation error (normalised units), median scale error."""
+    share under 5°, median translation error (normalised units), median scale error; each
+    against the pair's equivalent truth nearest in rotation (its object's symmetries)."""
     model.eval()
     losses, rot, trans, scale = [], [], [], []
     with torch.no_grad():
         for xs, xt, s_gt, R_gt, t_gt in batches:
             loss, s, R, t = _forward(model, cfg, xs, xt, (s_gt, R_gt, t_gt), train=False)
             losses.append(loss.item())
-            c = ((R.transpose(1, 2) @ R_gt).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
-            rot += torch.rad2deg(torch.arccos(c.clamp(-1, 1))).tolist()
-            trans += (t - t_gt).norm(dim=-1).tolist()
-            scale += (s / s_gt - 1).abs().tolist()
+            c = ((R[:, None].transpose(2, 3) @ R_gt).diagonal(dim1=2, dim2=3).sum(-1) - 1) / 2
+            angle = torch.rad2deg(torch.arccos(c.clamp(-1, 1)))  # (B, K)
+            k = angle.argmin(dim=1, keepdim=True)
+            rot += angle.gather(1, k)[:, 0].tolist()
+            t_k = t_gt.gather(1, k[..., None].expand(-1, -1, 3))[:, 0]
+            trans += (t - t_k).norm(dim=-1).tolist()
+            scale += (s / s_gt.gather(1, k)[:, 0] - 1).abs().tolist()
     model.train()
     return {
         "val_loss": float(np.mean(losses)),
@@ -137,7 +157,11 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> dic
     resuming = resume and (out / "last.pt").is_file()
     if cfg.init_weights is not None:  # its shape, also when resuming (last.pt has it too)
         model, data = load_model(resolve_weights(cfg.init_weights, cfg.model), cfg.model)
-        cfg = cfg.model_copy(update={"hparams": type(cfg.hparams).model_validate(data["hparams"])})
+        kept = {k: getattr(cfg.hparams, k) for k in cfg.hparams.model_fields_set & RUNTIME_HPARAMS}
+        hp = type(cfg.hparams).model_validate({**data["hparams"], **kept})
+        cfg = cfg.model_copy(update={"hparams": hp})
+        assert isinstance(model, DeepGMR | RPMNet)
+        model.hp = hp  # type: ignore[assignment]
         model.train()
         if not resuming:
             log.info("starting from the weights of %s (step %d)", cfg.init_weights, data["step"])
@@ -166,6 +190,8 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> dic
         _tensors(network_batch(val_pairs[i : i + bs], cfg.hparams.points, val_rng), device)
         for i in range(0, len(val_pairs), bs)
     ]
+    # objects are shared among pairs only to spread the cost of their symmetry search
+    pool = ObjectPool(cfg.data, cfg.seed) if cfg.data.symmetry_points else None
     t0 = time.perf_counter() - elapsed0
     losses: list[float] = []
     metrics: dict[str, float] = {}
@@ -186,7 +212,8 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> dic
         for g in opt.param_groups:
             g["lr"] = lr
         rng = np.random.default_rng([cfg.seed, step])
-        pairs = [make_pair(rng, cfg.data) for _ in range(bs)]
+        objects = functools.partial(pool.draw, step=step) if pool else None
+        pairs = [make_pair(rng, cfg.data, objects) for _ in range(bs)]
         xs, xt, s_gt, R_gt, t_gt = _tensors(network_batch(pairs, cfg.hparams.points, rng), device)
         loss, *_ = _forward(model, cfg, xs, xt, (s_gt, R_gt, t_gt), train=True)
         opt.zero_grad()
