@@ -1,7 +1,7 @@
 """Self-symmetries of an object, and registration errors that respect them.
 
-A box, a bench or a column looks the same after some rotations (a box without its bottom:
-a half turn about the vertical). For such an object the truth of a registration is not one
+A box or a bench looks the same after some rotations (a box without its bottom: a half turn
+about the vertical). For such an object the truth of a registration is not one
 transform but a set of equivalent ones, ``S ∘ T_target_source`` for each self-symmetry
 ``S`` of the target: no method can tell them apart from the geometry, and a perfect
 registration may land on any of them (ICP then fits to the noise, yet a plain rotation
@@ -59,7 +59,9 @@ def self_symmetries(
     ``quantile`` of the moved half's distances to the other half is at most that of the two
     halves as they are (the sampling floor) plus ``tolerance`` × the bounding-box diagonal.
     A high quantile, not the mean: a statue whose arm is on one side only is not symmetric,
-    though the arm moves the mean distance little.
+    though the arm moves the mean distance little. Only these discrete turns are found: an
+    object with a continuous symmetry (a lone cylinder) gets its quarter turns, not the whole
+    circle (the pair generator's objects have none).
 
     Args:
         points: the object's surface points (any frame; the motions are in that frame).
