@@ -18,6 +18,7 @@ hparams:
   width: 48
   points: 512
   inference_points: 1024      # at inference: denser matches (4.11° -> 3.29° on the benchmark)
+  inference_sampling: even    # at inference: spatially even points along the input axes
   dilation: 4                 # neighbourhoods: every 4th of the 48 nearest
   train_iterations: 2
   iterations: 3               # at inference: 3 keep 1,024-point pairs under 50 ms

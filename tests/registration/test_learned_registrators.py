@@ -72,6 +72,59 @@ def test_default_weights_are_the_committed_models() -> None:
         assert Path(reg.weights) == path  # type: ignore[attr-defined]
 
 
+def test_the_committed_models_say_how_they_run() -> None:
+    """rpmnet picks 1,024 spatially even points by default (its checkpoint says so), deepgmr
+    its 384 training points at random; the config overrides both."""
+    rpm = build_registrator({"type": "rpmnet"})
+    assert (rpm.points, rpm.sampling) == (1024, "even")  # type: ignore[attr-defined]
+    dgm = build_registrator({"type": "deepgmr"})
+    assert (dgm.points, dgm.sampling) == (384, "random")  # type: ignore[attr-defined]
+    mine = build_registrator({"type": "rpmnet", "points": 300, "sampling": "random"})
+    assert (mine.points, mine.sampling) == (300, "random")  # type: ignore[attr-defined]
+
+
+def _turn() -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("xyz", [30.0, -50.0, 110.0], degrees=True).as_matrix()
+
+
+def test_even_sampling_leaves_no_holes_where_random_does() -> None:
+    """A cloud far denser on one half: a random subset leaves the sparse half with holes, the
+    even one covers it (the largest distance from any input point to the subset is smaller)."""
+    from scipy.spatial import cKDTree
+
+    from fusion.registration.learned.common import pick_points
+
+    rng = np.random.default_rng(0)
+    dense = np.c_[rng.uniform(0, 1, (20_000, 2)), np.zeros(20_000)]
+    sparse = np.c_[rng.uniform(1, 2, (1_000, 2)), np.zeros(1_000)]
+    xyz = np.vstack([dense, sparse])
+    hole = {}
+    for sampling in ("random", "even", "even_principal"):
+        pick = pick_points(xyz, 500, np.random.default_rng(1), sampling)
+        assert pick.shape == (500, 3) and len(np.unique(pick, axis=0)) == 500
+        hole[sampling] = cKDTree(pick).query(xyz)[0].max()
+        again = pick_points(xyz, 500, np.random.default_rng(1), sampling)
+        assert np.array_equal(pick, again)  # the seed decides
+    assert max(hole["even"], hole["even_principal"]) < 0.6 * hole["random"], hole
+    # even: the same points after a shift and a scale, not after a turn; even_principal:
+    # after a turn too (the grid turns with the cloud)
+    skewed = xyz + np.c_[np.zeros((len(xyz), 2)), 0.1 * xyz[:, 0] ** 2]  # not flat: 3 axes
+    for sampling, turn, same in [
+        ("even", np.eye(3), True),
+        ("even", _turn(), False),
+        ("even_principal", _turn(), True),
+    ]:
+        G = Sim3(3.0, turn, np.array([5.0, -2.0, 1.0]))
+        moved = pick_points(G.apply(skewed), 500, np.random.default_rng(1), sampling)
+        first = G.apply(pick_points(skewed, 500, np.random.default_rng(1), sampling))
+        assert np.allclose(moved, first) == same, sampling
+    assert pick_points(skewed, 500, np.random.default_rng(1), "even_principal").shape == (500, 3)
+    # fewer points than asked: all of them, with repeats, either way
+    assert pick_points(sparse[:10], 16, rng, "even").shape == (16, 3)
+
+
 def test_missing_weights_file_is_an_input_error(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="nowhere.pt.*checkpoint not found"):
         build_registrator({"type": "deepgmr", "weights": str(tmp_path / "nowhere.pt")})

@@ -70,9 +70,52 @@ def normalise(xyz: F64) -> tuple[F32, Sim3]:
     return T.apply(xyz).astype(np.float32), T
 
 
-def pick_points(xyz: F64, n: int, rng: np.random.Generator) -> F64:
-    """Exactly ``n`` of the (N, 3) points: a random subset, with repeats when N < n."""
-    return xyz[rng.choice(len(xyz), n, replace=len(xyz) < n)]
+SAMPLINGS = ("random", "even", "even_principal")
+"""How :func:`pick_points` can pick a cloud's points."""
+
+
+def pick_points(xyz: F64, n: int, rng: np.random.Generator, sampling: str = "random") -> F64:
+    """Exactly ``n`` of the (N, 3) points, with repeats when N < n.
+
+    ``sampling``:
+        - ``random``: a random subset.
+        - ``even``: spatially even: one random point of each occupied cell of a grid as coarse
+          as still gives at least ``n`` cells, then ``n`` of those at random (no clumps where
+          the scan was dense, no holes the random draw left). The grid has the input frame's
+          axes: for a fine step, whose source and target are already near each other, both
+          clouds get the same grid orientation. Moving or scaling the cloud gives the same
+          points; turning it does not.
+        - ``even_principal``: the same grid in the cloud's own principal frame (axes signed
+          by their skew): a turned cloud gives the same points too, as a rotation-invariant
+          global step needs.
+    """
+    if len(xyz) <= n or sampling == "random":
+        return xyz[rng.choice(len(xyz), n, replace=len(xyz) < n)]
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
+    order = rng.permutation(len(xyz))
+    local = (_principal_frame(xyz) if sampling == "even_principal" else xyz)[order]
+    lo = local.min(axis=0)
+    cell = float(np.linalg.norm(local.max(axis=0) - lo)) / np.sqrt(n)  # a surface's n cells
+    for _ in range(40):
+        ijk = np.floor((local - lo) / cell).astype(np.int64)
+        key = (ijk[:, 0] * 2_097_152 + ijk[:, 1]) * 2_097_152 + ijk[:, 2]
+        _, first = np.unique(key, return_index=True)
+        if len(first) >= n:
+            return xyz[order[rng.choice(first, n, replace=False)]]
+        cell *= 0.8
+    return xyz[order[:n]]  # (only for degenerate clouds: all points within a tiny cell)
+
+
+def _principal_frame(xyz: F64) -> F64:
+    """(N, 3) coordinates of the points along their principal axes about the centroid, each
+    axis signed so that the points' skew along it is positive (a frame that turns with the
+    cloud)."""
+    c = xyz - xyz.mean(axis=0)
+    _, V = np.linalg.eigh(c.T @ c)
+    local = c @ V
+    skew = (local**3).sum(axis=0)
+    return local * np.where(skew < 0, -1.0, 1.0)
 
 
 def fold_back(T_net: Sim3, T_norm_source: Sim3, T_norm_target: Sim3) -> Sim3:

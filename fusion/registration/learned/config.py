@@ -32,6 +32,11 @@ class _LearnedConfig(RegistratorConfig):
     points: int | None = Field(default=None, gt=16)
     """Points per cloud the network sees (random subset); null: the model's inference default
     (its `inference_points`, else its training count)."""
+    sampling: Literal["random", "even", "even_principal"] | None = None
+    """How those points are picked: `random`, a random subset; `even`, spatially even (one
+    point per cell of a grid along the input axes, then a random subset: for fine steps);
+    `even_principal`, the same grid along each cloud's principal axes (unchanged by a turn:
+    for global steps); null: the model's default (its `inference_sampling`)."""
     refine: SerializeAsAny[RegistratorConfig] | None = None
     """A classical step run after the network from its result, e.g. `{type:
     icp_point_to_point, with_scale: true}`; null: none (in a registration the fine chain

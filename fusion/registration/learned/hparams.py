@@ -26,6 +26,9 @@ class DeepGmrHParams(StrictModel):
     inference_points: int | None = Field(default=None, gt=16)
     """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
     Denser clouds than in training give finer matches (set when the checkpoint is made)."""
+    inference_sampling: Literal["random", "even", "even_principal"] = "random"
+    """How the registrator picks those points by default (its `sampling`): a random subset,
+    or spatially even (:func:`fusion.registration.learned.common.pick_points`)."""
 
 
 class RpmNetHParams(StrictModel):
@@ -42,6 +45,9 @@ class RpmNetHParams(StrictModel):
     inference_points: int | None = Field(default=None, gt=16)
     """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
     Denser clouds than in training give finer matches (set when the checkpoint is made)."""
+    inference_sampling: Literal["random", "even", "even_principal"] = "random"
+    """How the registrator picks those points by default (its `sampling`): a random subset,
+    or spatially even (:func:`fusion.registration.learned.common.pick_points`)."""
     dilation: int = Field(default=1, gt=0)
     """Neighbourhoods of every d-th of the k·d nearest points: d times the reach for the
     same cost (1: the k nearest)."""

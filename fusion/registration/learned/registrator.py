@@ -52,6 +52,7 @@ class LearnedRegistrator:
         self.points = int(
             cfg.points or self.hparams.get("inference_points") or self.hparams["points"]
         )
+        self.sampling = str(cfg.sampling or self.hparams.get("inference_sampling", "random"))
         self.refine = build_registrator(cfg.refine) if cfg.refine is not None else None
 
     def estimate(self, xs: np.ndarray, xt: np.ndarray) -> tuple[Sim3, dict[str, Any]]:
@@ -92,8 +93,8 @@ class LearnedRegistrator:
         target = check_points(target, "target")
         rng = np.random.default_rng(seed)
         moved = T_target_source_init.apply(source)
-        xs, T_ns = normalise(pick_points(moved, self.points, rng))
-        xt, T_nt = normalise(pick_points(target, self.points, rng))
+        xs, T_ns = normalise(pick_points(moved, self.points, rng, self.sampling))
+        xt, T_nt = normalise(pick_points(target, self.points, rng, self.sampling))
         t_net = time.perf_counter()
         T_net, diag = self.estimate(xs, xt)
         net_s = time.perf_counter() - t_net
@@ -107,6 +108,8 @@ class LearnedRegistrator:
             "device": str(self.device),
             "resolution": res,
             "network_scale": T.scale,
+            "points": self.points,
+            "sampling": self.sampling,
             **diag,
         }
         if self.refine is not None:

@@ -47,6 +47,7 @@ LOG_FIELDS = [
 RUNTIME_HPARAMS = {
     "points",
     "inference_points",
+    "inference_sampling",
     "iterations",
     "train_iterations",
     "sinkhorn_iterations",
