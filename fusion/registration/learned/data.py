@@ -237,12 +237,12 @@ def random_object(rng: np.random.Generator, spec: PairSpec) -> SynthObject:
 class ObjectPool:
     """Synthetic objects shared by the pairs of nearby training steps.
 
-    Finding an object's symmetries costs about 25 ms, eight times the rest of a pair, so each
-    object serves about ``8 × steps_per_object / slots`` pairs of a batch of 8 (each pair
-    with its own sampling, crops, noise, density and pose). Slot ``k`` holds one object from
-    step ``e × steps_per_object − offset_k`` to the next such step (the offsets stagger the
-    renewals), drawn from ``(seed, k, e)`` alone: which objects a step sees depends only on
-    the seed and the step, so a resumed run sees the same pairs.
+    Finding an object's symmetries costs about 50 ms (2,000 points), 17 times the rest of a
+    pair (3 ms), so each object serves about ``8 × steps_per_object / slots`` pairs of a
+    batch of 8 (each pair with its own sampling, crops, noise, density and pose). Slot ``k``
+    holds one object from step ``e × steps_per_object − offset_k`` to the next such step (the
+    offsets stagger the renewals), drawn from ``(seed, k, e)`` alone: which objects a step
+    sees depends only on the seed and the step, so a resumed run sees the same pairs.
     """
 
     def __init__(
