@@ -12,9 +12,12 @@ spacing). Errors: rotation (deg), translation at the source centroid (share of t
 size), scale (share), each against the pair's equivalent truth nearest in rotation: a box or
 a bench looks the same after a half turn, so each of its self-symmetries S gives an equally
 true answer S ∘ T (fusion.metrics.symmetry; the "1 truth" column scores against the plain
-truth alone). Success: rot < 1°, trans < 1 %, scale < 1 %. Then each network alone on as
-many pairs with rotations up to 45° (RPM-Net's regime) and at full overlap (DeepGMR's, as
-in its paper), and each network's time on 1,024 points per cloud. Writes
+truth alone). Success: rot < 1°, trans < 1 %, scale < 1 %. "deepgmr" is the registrator's
+default (the network's closed form, then its maximum-likelihood solve under the target's
+mixture, see fusion.registration.learned.mixture); "deepgmr (closed form)" the paper's
+weighted Procrustes alone. Then each model alone on as many pairs with rotations up to 45°
+(RPM-Net's regime) and at full overlap (DeepGMR's, as in its paper), and the time of each
+on a pair of 1,024-point clouds (network alone, and the whole register()). Writes
 bench_out/bench_learned.json.
 """
 
@@ -42,6 +45,7 @@ ICP = {"type": "icp_point_to_point", "with_scale": True}
 PLANE = {"type": "icp_point_to_plane", "with_scale": True}
 METHODS: dict[str, list[dict[str, Any]]] = {
     "deepgmr": [{"type": "deepgmr"}],
+    "deepgmr (closed form)": [{"type": "deepgmr", "solve": "closed_form"}],
     "rpmnet": [{"type": "rpmnet"}],
     "ransac_fpfh": [{"type": "ransac_fpfh"}],
     "icp (identity)": [ICP],
@@ -199,8 +203,8 @@ def networks_alone(n: int, seed: int, spec: dict[str, Any], title: str) -> list[
 
     pairs = held_out_pairs(n, SPEC.model_copy(update=spec), seed)
     rows = []
-    for name in ("deepgmr", "rpmnet"):
-        reg, T0 = build_registrator({"type": name}), Sim3.identity()
+    for name in ("deepgmr", "deepgmr (closed form)", "rpmnet"):
+        reg, T0 = build_registrator(METHODS[name][0]), Sim3.identity()
         errs = [
             pair_errors(reg.register(p.source, p.target, T0, seed=i).T_target_source, p)
             for i, p in enumerate(pairs)
@@ -217,7 +221,7 @@ def networks_alone(n: int, seed: int, spec: dict[str, Any], title: str) -> list[
             }
         )
     n_sym = sum(len(p.symmetries) > 1 for p in pairs)
-    print(f"\n{n} held-out pairs {title} (seed {seed}; {n_sym} symmetric), network alone\n")
+    print(f"\n{n} held-out pairs {title} (seed {seed}; {n_sym} symmetric), each model alone\n")
     print_table(
         rows,
         [
@@ -232,42 +236,60 @@ def networks_alone(n: int, seed: int, spec: dict[str, Any], title: str) -> list[
 
 
 def inference_times(pair: Any, repeats: int) -> list[dict[str, Any]]:
-    """Network time of each model on 1,024 normalised points per cloud (after 10 warm-up
-    runs): median and minimum of ``repeats`` runs, in ms; prints a table."""
+    """Time of each model on a pair of 1,024-point clouds (after 10 warm-up runs): its
+    network alone on all 1,024 normalised points of each, and the whole ``register()`` (point
+    picking, normalisation, network, DeepGMR's ``ml`` solve, the fitness); median and
+    minimum of ``repeats`` runs, in ms; prints a table. DeepGMR twice: by default its network
+    sees 384 of the points (its ``ml`` solve all 1,024), and with ``points: 1024``."""
     from fusion.registration import build_registrator
     from fusion.registration.learned.common import normalise, pick_points
+    from fusion.types import Sim3
 
     rng = np.random.default_rng(0)
-    xs, _ = normalise(pick_points(pair.source, 1024, rng))
-    xt, _ = normalise(pick_points(pair.target, 1024, rng))
+    src, tgt = pick_points(pair.source, 1024, rng), pick_points(pair.target, 1024, rng)
+    xs, xt = normalise(src)[0], normalise(tgt)[0]
     rows = []
-    for name in ("deepgmr", "rpmnet"):
-        reg = build_registrator({"type": name})
-        for _ in range(10):  # steady state: allocator and thread pool warmed up
-            reg.estimate(xs, xt)  # type: ignore[attr-defined]
-        times = []
-        for _ in range(repeats):
+    for label, cfg in (
+        ("deepgmr", {"type": "deepgmr"}),
+        ("deepgmr, points: 1024", {"type": "deepgmr", "points": 1024}),
+        ("rpmnet", {"type": "rpmnet"}),
+    ):
+        reg = build_registrator(cfg)
+        net, whole = [], []
+        for i in range(10 + repeats):  # 10 warm-up runs: allocator and thread pool
             t0 = time.perf_counter()
             reg.estimate(xs, xt)  # type: ignore[attr-defined]
-            times.append(1000 * (time.perf_counter() - t0))
+            if i >= 10:
+                net.append(1000 * (time.perf_counter() - t0))
+        for i in range(10 + repeats):
+            t0 = time.perf_counter()
+            reg.register(src, tgt, Sim3.identity(), seed=i)
+            if i >= 10:
+                whole.append(1000 * (time.perf_counter() - t0))
         hp = reg.hparams  # type: ignore[attr-defined]
         rows.append(
             {
-                "method": name,
+                "method": label,
                 "points": 1024,
+                "network_points": reg.points,  # type: ignore[attr-defined]
                 "iterations": hp.get("iterations", 1),
-                "median_ms": float(np.median(times)),
-                "min_ms": float(np.min(times)),
+                "median_ms": float(np.median(net)),
+                "min_ms": float(np.min(net)),
+                "register_median_ms": float(np.median(whole)),
+                "register_min_ms": float(np.min(whole)),
             }
         )
-    print("\ninference, 1,024 points per cloud (network only)\n")
+    print("\ntime on a pair of 1,024-point clouds\n")
     print_table(
         rows,
         [
             ("method", "method", "s"),
             ("iterations", "iterations", "d"),
-            ("median_ms", "median (ms)", ".1f"),
+            ("median_ms", "network on 1,024 (ms)", ".1f"),
             ("min_ms", "min (ms)", ".1f"),
+            ("network_points", "register(): network points", "d"),
+            ("register_median_ms", "register() (ms)", ".1f"),
+            ("register_min_ms", "min (ms)", ".1f"),
         ],
     )
     return rows

@@ -34,7 +34,10 @@ def check_result(
         problems.append(f"scale {T.scale:.4g} outside [{lo:g}, {hi:g}]")
     if coarse is not None:
         if not coarse.converged:
-            problems.append("coarse registration found no consistent hypothesis")
+            problems.append(
+                "the coarse step did not converge (no consistent hypothesis, or a solve that "
+                "did not settle)"
+            )
         restart = result.diagnostics.get("restart")
         if restart and result.fitness > 0:
             share = float(restart["share"])

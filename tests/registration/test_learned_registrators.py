@@ -181,21 +181,29 @@ def test_committed_rpmnet_registers_a_held_out_pair() -> None:
 
 
 def test_committed_deepgmr_registers_held_out_pairs() -> None:
-    """12 pairs of any rotation (one is too few: the network alone is coarse, with a median of
-    22° on the benchmark). Measured: 6 of 12 within 25° alone, 6 of 12 registered (< 0.5°,
-    1 %, 1 %) once point-to-plane ICP refines; an untrained network of the same shape: 3 and
-    4."""
+    """12 pairs of any rotation. Measured with the default maximum-likelihood solve: 8 of 12
+    within 3° alone (the closed form alone: none, its best 3.4°), 9 of 12 registered (< 0.5°,
+    1 %, 1 %) once point-to-plane ICP refines (from the closed form: 6)."""
     from fusion.registration.learned.data import PairSpec, held_out_pairs
 
     spec = PairSpec(min_overlap=0.8, max_noise=0.003, sample_points=(4000, 6000))
-    alone = build_registrator({"type": "deepgmr"})
-    refined = build_registrator({"type": "deepgmr", "refine": ICP})
-    close = registered = 0
-    for pair in held_out_pairs(12, spec, 30003):
-        T = alone.register(pair.source, pair.target, Sim3.identity()).T_target_source
-        close += _errors(T, pair)[0] < 25.0
-        r = refined.register(pair.source, pair.target, Sim3.identity())
-        dR, ds, dt = _errors(r.T_target_source, pair)
-        registered += dR < 0.5 and ds < 0.01 and dt < 0.01
-        assert r.diagnostics["network_s"] > 0
-    assert close >= 5 and registered >= 5, (close, registered)
+    close, registered = {}, {}
+    for solve in ("ml", "closed_form"):
+        alone = build_registrator({"type": "deepgmr", "solve": solve})
+        refined = build_registrator({"type": "deepgmr", "solve": solve, "refine": ICP})
+        close[solve] = registered[solve] = 0
+        for pair in held_out_pairs(12, spec, 30003):
+            r = alone.register(pair.source, pair.target, Sim3.identity())
+            close[solve] += _errors(r.T_target_source, pair)[0] < 3.0
+            if solve == "ml":
+                d = r.diagnostics
+                assert d["solve"] == "ml" and d["ml_iterations"] == r.iterations - 1
+                assert r.converged == d["ml_converged"] and d["ml_s"] > 0
+            else:
+                assert "solve" not in r.diagnostics and r.iterations == 1
+            r = refined.register(pair.source, pair.target, Sim3.identity())
+            dR, ds, dt = _errors(r.T_target_source, pair)
+            registered[solve] += dR < 0.5 and ds < 0.01 and dt < 0.01
+            assert r.diagnostics["network_s"] > 0
+    assert close["ml"] >= 7 and close["ml"] >= close["closed_form"] + 5, close
+    assert registered["ml"] >= 8 and registered["ml"] > registered["closed_form"], registered

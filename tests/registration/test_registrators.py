@@ -13,15 +13,14 @@ SCALE_FREE = {"icp_point_to_point", "cpd", "cpd_probreg"}
 COARSE = {"ransac_fpfh", "fgr_fpfh"}
 # Learned types (committed small models) run with their classical refinement: deepgmr from the
 # identity like a coarse step, rpmnet from the perturbed truth like a fine one; with ICP after
-# the network the fine tolerances apply. deepgmr sees 1024 points (trained on 384): its
-# mixtures from 384 random points of this pair land outside ICP's reach for some subsets.
+# the network the fine tolerances apply.
 LEARNED_COARSE = {"deepgmr"}
 _REFINE = {"refine": {"type": "icp_point_to_point", "with_scale": True}}
 OPTIONS = {
     "icp_point_to_plane": {"with_scale": True},
     "cpd_probreg": {"max_points": 1500, "max_iterations": 40},
     "cpd": {},
-    "deepgmr": {"points": 1024, **_REFINE},
+    "deepgmr": _REFINE,
     "rpmnet": _REFINE,
 }
 RESOLUTION = 0.03  # m: the golden target's spacing is about 2 cm

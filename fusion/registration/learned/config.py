@@ -54,14 +54,29 @@ class _LearnedConfig(RegistratorConfig):
 
 class DeepGmrConfig(_LearnedConfig):
     """DeepGMR-style: rotation-invariant point features → soft assignment to J Gaussian
-    components → closed-form mixtures of both clouds → weighted Procrustes (with scale)."""
+    components → closed-form mixtures of both clouds → weighted Procrustes (with scale) →
+    by default, the maximum-likelihood pose of the source under the target's mixture."""
 
     type: Literal["deepgmr"] = "deepgmr"
     """`deepgmr`."""
+    solve: Literal["ml", "closed_form"] = "ml"
+    """How the transform follows from the network's mixtures. `ml` (default): from the
+    closed form, the pose that makes the source's points most likely under the target's
+    mixture (refined on the target's points first; expectation-maximisation, anisotropic
+    covariances, scale included; `fusion.registration.learned.mixture`). `closed_form`: the
+    paper's weighted Procrustes of the two mixtures' means alone (coarser: on the
+    benchmark's partial, noisy pairs a median of about 30° against about 1°)."""
+    ml_points: int = Field(default=1024, gt=16)
+    """Points per cloud of the `ml` solve (random subsets)."""
+    mixture_iterations: int = Field(default=20, ge=0)
+    """Expectation-maximisation iterations of the target's mixture on its points (`ml`)."""
+    ml_iterations: int = Field(default=60, gt=0)
+    """Most expectation-maximisation iterations of the pose (`ml`; 20 of them annealed)."""
     network_scale: bool = False
-    """Also take the residual scale from the mixtures' weighted Procrustes; false (default):
-    the scale is the ratio of the two clouds' robust radii (the normalisation) alone (with
-    the committed model both give the same scale within 0.1 %; partial overlap biases both)."""
+    """Start from the residual scale of the mixtures' weighted Procrustes too; false
+    (default): from the ratio of the two clouds' robust radii (the normalisation) alone
+    (with the committed model both give the same scale within 0.1 %; partial overlap biases
+    both, which is why `ml` estimates the scale again)."""
 
 
 class RpmNetConfig(_LearnedConfig):

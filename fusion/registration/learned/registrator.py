@@ -16,6 +16,7 @@ from fusion.registration.base import build_registrator
 from fusion.registration.learned.checkpoint import load_model
 from fusion.registration.learned.common import fold_back, normalise, pick_points, resolve_weights
 from fusion.registration.learned.config import DeepGmrConfig, RpmNetConfig, _LearnedConfig
+from fusion.registration.learned.mixture import Mixture, ml_similarity, refine_mixture
 from fusion.registration.preprocess import check_points, fitness_rmse, median_spacing
 from fusion.types import F64, RegistrationResult, Sim3
 
@@ -56,7 +57,8 @@ class LearnedRegistrator:
         self.refine = build_registrator(cfg.refine) if cfg.refine is not None else None
 
     def estimate(self, xs: np.ndarray, xt: np.ndarray) -> tuple[Sim3, dict[str, Any]]:
-        """The network's similarity normalised source (N, 3) → normalised target (M, 3)."""
+        """The network's similarity normalised source (N, 3) → normalised target (M, 3)
+        (DeepGMR: its closed form; the target's mixture in ``diag["target_mixture"]``)."""
         a = torch.as_tensor(xs, dtype=torch.float32, device=self.device)[None]
         b = torch.as_tensor(xt, dtype=torch.float32, device=self.device)[None]
         with torch.no_grad():
@@ -72,9 +74,34 @@ class LearnedRegistrator:
                 return to_sim3(o["s"], o["R"], o["t"]), diag
             assert isinstance(self.cfg, DeepGmrConfig)
             out = self.model(a, b, with_scale=self.cfg.network_scale)
+            mix = Mixture(*(out[k][0].cpu().double().numpy() for k in ("pi_t", "mu_t", "cov_t")))
             return to_sim3(out["s"], out["R"], out["t"]), {
-                "component_weights": out["w"][0].cpu().numpy().round(4).tolist()
+                "component_weights": out["w"][0].cpu().numpy().round(4).tolist(),
+                "target_mixture": mix,
             }
+
+    def solve_ml(
+        self, T_net: Sim3, mix: Mixture, source_n: F64, target_n: F64
+    ) -> tuple[Sim3, bool, dict[str, Any]]:
+        """DeepGMR's maximum-likelihood pose (normalised frames) from its closed form
+        ``T_net``: the target's mixture refined on ``target_n`` (its normalised points),
+        then the pose of ``source_n`` under it (:mod:`.mixture`)."""
+        assert isinstance(self.cfg, DeepGmrConfig)
+        t0 = time.perf_counter()
+        mix = refine_mixture(target_n, mix, self.cfg.mixture_iterations, floor_radii=0.01)
+        r = ml_similarity(source_n, mix, T_net, iterations=self.cfg.ml_iterations)
+        return (
+            r.T,
+            r.converged,
+            {
+                "solve": "ml",
+                "closed_form_matrix": T_net.matrix.tolist(),
+                "ml_iterations": r.iterations,
+                "ml_converged": r.converged,
+                "ml_log_likelihood": r.log_likelihood,
+                "ml_s": time.perf_counter() - t0,
+            },
+        )
 
     def register(
         self,
@@ -86,7 +113,8 @@ class LearnedRegistrator:
         seed: int = 0,
     ) -> RegistrationResult:
         """Register (N, 3) source onto (M, 3) target from ``T_target_source_init`` (applied to
-        the source first); the network runs on ``points`` random points of each cloud.
+        the source first); the network runs on ``points`` points of each cloud (picked by
+        ``sampling``), DeepGMR's ``ml`` solve on ``ml_points`` random ones.
         ``resolution`` is not used (see the ``resolution`` option)."""
         t0 = time.perf_counter()
         source = check_points(source, "source")
@@ -98,10 +126,21 @@ class LearnedRegistrator:
         t_net = time.perf_counter()
         T_net, diag = self.estimate(xs, xt)
         net_s = time.perf_counter() - t_net
-        T = fold_back(T_net, T_ns, T_nt) @ T_target_source_init
-        res = self.cfg.resolution or 1.5 * median_spacing(target, seed=seed)
+        mix = diag.pop("target_mixture", None)
         iterations = len(diag.get("beta", [])) or 1
         converged = True
+        if isinstance(self.cfg, DeepGmrConfig) and self.cfg.solve == "ml" and mix is not None:
+            n = self.cfg.ml_points
+            T_net, converged, ml = self.solve_ml(
+                T_net,
+                mix,
+                T_ns.apply(pick_points(moved, n, rng)),
+                T_nt.apply(pick_points(target, n, rng)),
+            )
+            diag.update(ml)
+            iterations += ml["ml_iterations"]
+        T = fold_back(T_net, T_ns, T_nt) @ T_target_source_init
+        res = self.cfg.resolution or 1.5 * median_spacing(target, seed=seed)
         diagnostics: dict[str, Any] = {
             "network_s": net_s,
             "weights": str(self.weights),
