@@ -62,6 +62,28 @@ METHODS: dict[str, list[dict[str, Any]]] = {
 """Each method is a chain: the first step from the identity, each next from the previous."""
 
 
+def with_weights(cfg: dict[str, Any], weights: dict[str, str]) -> dict[str, Any]:
+    """``cfg`` with ``weights[type]`` (a checkpoint of your own instead of the committed
+    model) when its type has one."""
+    return cfg | {"weights": weights[cfg["type"]]} if cfg["type"] in weights else cfg
+
+
+def chain_configs(name: str, weights: dict[str, str]) -> list[dict[str, Any]]:
+    """The step configs of method ``name``, learned steps with ``weights``."""
+    return [with_weights(c, weights) for c in METHODS[name]]
+
+
+def parse_weights(items: list[str]) -> dict[str, str]:
+    """``MODEL=PATH`` items as a dict; a bad item or model is an error naming it."""
+    out = {}
+    for item in items:
+        model, sep, path = item.partition("=")
+        if not sep or model not in ("deepgmr", "rpmnet") or not path:
+            raise SystemExit(f"--weights {item!r}: expected deepgmr=PATH or rpmnet=PATH")
+        out[model] = path
+    return out
+
+
 def pair_errors(T: Any, p: Pair) -> dict[str, float]:
     """Errors of ``T`` against the pair's equivalent truth nearest in rotation (its object's
     self-symmetries: a box seen after a half turn is the same box), and the rotation error
@@ -83,9 +105,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", nargs="*", default=list(METHODS))
     ap.add_argument("--repeats", type=int, default=20, help="runs of the inference timing")
     ap.add_argument("--out", type=Path, default=REPO / "bench_out" / "bench_learned.json")
+    ap.add_argument(
+        "--weights",
+        nargs="*",
+        default=[],
+        metavar="MODEL=PATH",
+        help="checkpoints of your own (scripts/train_learned.py), e.g. deepgmr=runs/x/best.pt",
+    )
+    ap.add_argument(
+        "--clouds",
+        nargs="*",
+        default=[],
+        metavar="PATH",
+        help="cut the pairs from these point clouds instead of synthetic shapes",
+    )
+    ap.add_argument(
+        "--region-points", type=int, default=20_000, help="points of each region cut from --clouds"
+    )
     args = ap.parse_args(argv)
+    weights = parse_weights(args.weights)
+    unknown = [m for m in args.methods if m not in METHODS]
+    if unknown:
+        ap.error(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
 
     import torch
+    from pydantic import ValidationError
 
     from fusion.errors import FusionError
     from fusion.registration import build_registrator
@@ -94,14 +138,22 @@ def main(argv: list[str] | None = None) -> int:
     from fusion.types import Sim3
 
     torch.set_num_threads(2)
-    pairs = held_out_pairs(args.pairs, SPEC, args.seed)
+    spec = SPEC
+    if args.clouds:
+        try:
+            spec = PairSpec.model_validate(
+                SPEC.model_dump() | {"clouds": args.clouds, "region_points": args.region_points}
+            )
+        except ValidationError as exc:
+            raise SystemExit(f"--clouds: {exc.errors()[0]['msg']}") from None
+    pairs = held_out_pairs(args.pairs, spec, args.seed)
     n_sym = sum(len(p.symmetries) > 1 for p in pairs)
     # First, before Open3D's thread pool (RANSAC, normals) has run: its idle threads spin for
     # a while after each parallel region and would be timed along with the networks.
-    speed = inference_times(pairs[0], args.repeats)
+    speed = inference_times(pairs[0], args.repeats, weights)
     rows, per_pair = [], {}
     for name in args.methods:
-        chain = [build_registrator(c) for c in METHODS[name]]
+        chain = [build_registrator(c) for c in chain_configs(name, weights)]
         recs = []
         for i, p in enumerate(pairs):
             res_m = 1.5 * median_spacing(p.target)
@@ -167,19 +219,26 @@ def main(argv: list[str] | None = None) -> int:
         ],
     )
     moderate = networks_alone(
-        args.pairs, args.seed + 1, {"max_rotation_deg": 45.0}, "with rotations up to 45°"
+        args.pairs,
+        args.seed + 1,
+        spec.model_copy(update={"max_rotation_deg": 45.0}),
+        "with rotations up to 45°",
+        weights,
     )
     full = networks_alone(
         args.pairs,
         args.seed + 2,
-        {"min_overlap": 1.0, "target_crop": 1.0},
+        spec.model_copy(update={"min_overlap": 1.0, "target_crop": 1.0}),
         "at full overlap (any rotation; noise, density change, independent samples)",
+        weights,
     )
     write_json(
         args.out,
         {
             "pairs": args.pairs,
             "seed": args.seed,
+            "clouds": args.clouds,
+            "weights": weights,
             "symmetric_pairs": n_sym,
             "symmetries_deg": [[S.rotation_angle_deg() for S in p.symmetries] for p in pairs],
             "summary": rows,
@@ -193,18 +252,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def networks_alone(n: int, seed: int, spec: dict[str, Any], title: str) -> list[dict[str, Any]]:
-    """Each network alone on ``n`` held-out pairs of the benchmark's spec changed by ``spec``
-    (rotations up to 45°: RPM-Net's regime; full overlap: DeepGMR's, as in its paper):
-    median rotation error and share under 3° / 5°; prints a table."""
+def networks_alone(
+    n: int, seed: int, spec: PairSpec, title: str, weights: dict[str, str]
+) -> list[dict[str, Any]]:
+    """Each model alone on ``n`` held-out pairs of ``spec`` (the benchmark's, with rotations
+    up to 45°: RPM-Net's regime; at full overlap: DeepGMR's, as in its paper): median
+    rotation error and share under 3° / 5°; prints a table."""
     from fusion.registration import build_registrator
     from fusion.registration.learned.data import held_out_pairs
     from fusion.types import Sim3
 
-    pairs = held_out_pairs(n, SPEC.model_copy(update=spec), seed)
+    pairs = held_out_pairs(n, spec, seed)
     rows = []
     for name in ("deepgmr", "deepgmr (closed form)", "rpmnet"):
-        reg, T0 = build_registrator(METHODS[name][0]), Sim3.identity()
+        reg, T0 = build_registrator(chain_configs(name, weights)[0]), Sim3.identity()
         errs = [
             pair_errors(reg.register(p.source, p.target, T0, seed=i).T_target_source, p)
             for i, p in enumerate(pairs)
@@ -235,7 +296,7 @@ def networks_alone(n: int, seed: int, spec: dict[str, Any], title: str) -> list[
     return rows
 
 
-def inference_times(pair: Any, repeats: int) -> list[dict[str, Any]]:
+def inference_times(pair: Any, repeats: int, weights: dict[str, str]) -> list[dict[str, Any]]:
     """Time of each model on a pair of 1,024-point clouds (after 10 warm-up runs): its
     network alone on all 1,024 normalised points of each, and the whole ``register()`` (point
     picking, normalisation, network, DeepGMR's ``ml`` solve, the fitness); median and
@@ -254,7 +315,7 @@ def inference_times(pair: Any, repeats: int) -> list[dict[str, Any]]:
         ("deepgmr, points: 1024", {"type": "deepgmr", "points": 1024}),
         ("rpmnet", {"type": "rpmnet"}),
     ):
-        reg = build_registrator(cfg)
+        reg = build_registrator(with_weights(cfg, weights))
         net, whole = [], []
         for i in range(10 + repeats):  # 10 warm-up runs: allocator and thread pool
             t0 = time.perf_counter()
@@ -296,4 +357,10 @@ def inference_times(pair: Any, repeats: int) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from fusion.errors import FusionError
+
+    try:
+        sys.exit(main())
+    except FusionError as exc:  # e.g. a --weights checkpoint that is missing or not a model
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
