@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("torch")
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
-import bench_learned  # noqa: E402
+import bench_learned
 
 
 def test_weights_go_to_the_learned_steps_only() -> None:
