@@ -207,3 +207,20 @@ def test_committed_deepgmr_registers_held_out_pairs() -> None:
             assert r.diagnostics["network_s"] > 0
     assert close["ml"] >= 7 and close["ml"] >= close["closed_form"] + 5, close
     assert registered["ml"] >= 8 and registered["ml"] > registered["closed_form"], registered
+
+
+def test_deepgmr_ml_starts_from_the_closed_form_and_lands_closer() -> None:
+    """The `ml` solve reports where it started (the closed form's answer, in the clouds'
+    frames, the same as `solve: closed_form` gives) and ends nearer the truth, with more
+    of the source on the target."""
+    pair = _pair(180.0, seed=30011)
+    ml = build_registrator({"type": "deepgmr"}).register(
+        pair.source, pair.target, Sim3.identity(), seed=2
+    )
+    closed = build_registrator({"type": "deepgmr", "solve": "closed_form"}).register(
+        pair.source, pair.target, Sim3.identity(), seed=2
+    )
+    start = np.array(ml.diagnostics["closed_form_matrix"])
+    assert np.allclose(start, closed.T_target_source.matrix, atol=1e-9)
+    assert _errors(ml.T_target_source, pair)[0] < min(3.0, _errors(closed.T_target_source, pair)[0])
+    assert ml.fitness > closed.fitness

@@ -95,7 +95,6 @@ class LearnedRegistrator:
             r.converged,
             {
                 "solve": "ml",
-                "closed_form_matrix": T_net.matrix.tolist(),
                 "ml_iterations": r.iterations,
                 "ml_converged": r.converged,
                 "ml_log_likelihood": r.log_likelihood,
@@ -131,13 +130,15 @@ class LearnedRegistrator:
         converged = True
         if isinstance(self.cfg, DeepGmrConfig) and self.cfg.solve == "ml" and mix is not None:
             n = self.cfg.ml_points
+            closed_form = T_net
             T_net, converged, ml = self.solve_ml(
-                T_net,
+                closed_form,
                 mix,
                 T_ns.apply(pick_points(moved, n, rng)),
                 T_nt.apply(pick_points(target, n, rng)),
             )
-            diag.update(ml)
+            closed = fold_back(closed_form, T_ns, T_nt) @ T_target_source_init
+            diag.update(ml, closed_form_matrix=closed.matrix.tolist())
             iterations += ml["ml_iterations"]
         T = fold_back(T_net, T_ns, T_nt) @ T_target_source_init
         res = self.cfg.resolution or 1.5 * median_spacing(target, seed=seed)
