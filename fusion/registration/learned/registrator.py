@@ -56,9 +56,11 @@ class LearnedRegistrator:
         self.sampling = str(cfg.sampling or self.hparams.get("inference_sampling", "random"))
         self.refine = build_registrator(cfg.refine) if cfg.refine is not None else None
 
-    def estimate(self, xs: np.ndarray, xt: np.ndarray) -> tuple[Sim3, dict[str, Any]]:
-        """The network's similarity normalised source (N, 3) → normalised target (M, 3)
-        (DeepGMR: its closed form; the target's mixture in ``diag["target_mixture"]``)."""
+    def estimate(
+        self, xs: np.ndarray, xt: np.ndarray
+    ) -> tuple[Sim3, dict[str, Any], Mixture | None]:
+        """The network's similarity normalised source (N, 3) → normalised target (M, 3),
+        its diagnostics, and (DeepGMR: its closed form) the target's mixture."""
         a = torch.as_tensor(xs, dtype=torch.float32, device=self.device)[None]
         b = torch.as_tensor(xt, dtype=torch.float32, device=self.device)[None]
         with torch.no_grad():
@@ -71,14 +73,12 @@ class LearnedRegistrator:
                     "alpha": [float(x["alpha"][0]) for x in outs],
                     "matched_mass": float(o["perm"][0].sum() / len(xs)),
                 }
-                return to_sim3(o["s"], o["R"], o["t"]), diag
+                return to_sim3(o["s"], o["R"], o["t"]), diag, None
             assert isinstance(self.cfg, DeepGmrConfig)
             out = self.model(a, b, with_scale=self.cfg.network_scale)
             mix = Mixture(*(out[k][0].cpu().double().numpy() for k in ("pi_t", "mu_t", "cov_t")))
-            return to_sim3(out["s"], out["R"], out["t"]), {
-                "component_weights": out["w"][0].cpu().numpy().round(4).tolist(),
-                "target_mixture": mix,
-            }
+            weights = out["w"][0].cpu().numpy().round(4).tolist()
+            return to_sim3(out["s"], out["R"], out["t"]), {"component_weights": weights}, mix
 
     def solve_ml(
         self, T_net: Sim3, mix: Mixture, source_n: F64, target_n: F64
@@ -123,9 +123,8 @@ class LearnedRegistrator:
         xs, T_ns = normalise(pick_points(moved, self.points, rng, self.sampling))
         xt, T_nt = normalise(pick_points(target, self.points, rng, self.sampling))
         t_net = time.perf_counter()
-        T_net, diag = self.estimate(xs, xt)
+        T_net, diag, mix = self.estimate(xs, xt)
         net_s = time.perf_counter() - t_net
-        mix = diag.pop("target_mixture", None)
         iterations = len(diag.get("beta", [])) or 1
         converged = True
         if isinstance(self.cfg, DeepGmrConfig) and self.cfg.solve == "ml" and mix is not None:
