@@ -90,6 +90,8 @@ def _cmd_config_validate(args: argparse.Namespace) -> int:
 def _cmd_stages(args: argparse.Namespace) -> int:
     from fusion.config import model_help
     from fusion.pipeline import load_stage_types
+    from fusion.registration.base import registry as registrators
+    from fusion.registration.config import RegistrationConfig
 
     registry = load_stage_types()
     names = [args.type] if args.type else sorted(registry)
@@ -106,6 +108,12 @@ def _cmd_stages(args: argparse.Namespace) -> int:
             _out("  options:")
             for line in model_help(cls.Config, indent="    "):
                 _out(line)
+            if issubclass(cls.Config, RegistrationConfig):
+                _out("  registrator types (each `coarse:` / `fine:` entry is one, by `type`):")
+                for entry in sorted(registrators().values(), key=lambda e: e.name):
+                    _out(f"    {entry.name}: {entry.summary}")
+                    for line in model_help(entry.config, indent="      "):
+                        _out(line)
     return 0
 
 
@@ -826,7 +834,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="YAML with the registration options (preprocess, hints, coarse, fine, checks; "
         "see `fusion stages register`)",
     )
-    p.add_argument("--coarse", help="coarse registrator type (ransac_fpfh, fgr_fpfh) or 'none'")
+    p.add_argument(
+        "--coarse",
+        help="coarse registrator type (ransac_fpfh, fgr_fpfh; deepgmr with the learned extra) "
+        "or 'none'; `fusion stages register` lists every type's options",
+    )
     p.add_argument("--fine", help="comma-separated fine chain, e.g. icp_point_to_point,gicp")
     p.add_argument("--init", help="text file with a 4x4 initial T_target_source")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sampling")
@@ -911,6 +923,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _err("fusion: interrupted")
         return EXIT_CODES["interrupted"]
+    except BrokenPipeError:  # the reader went away (`fusion stages | head`): not an error of ours
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes at exit
+        return 0
     except Exception as exc:
         if args.debug:
             traceback.print_exc()

@@ -163,3 +163,35 @@ def test_demo_config_validates(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["config", "validate", str(DEMO)]) == 0
     text = capsys.readouterr().out
     assert "align.inputs.lidar <- scene.lidar" in text
+
+
+def test_stages_register_lists_every_registrator_with_its_options(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["stages", "register"]) == 0
+    out = capsys.readouterr().out
+    assert "registrator types" in out
+    for name in ("ransac_fpfh", "icp_point_to_plane", "deepgmr", "rpmnet"):
+        assert f"\n    {name}: " in out, name
+    assert "solve (Literal, default 'ml')" in out and "ml_points" in out
+    assert main(["stages", "synth"]) == 0
+    assert "registrator types" not in capsys.readouterr().out
+
+
+def test_a_closed_pipe_is_not_an_error() -> None:
+    """`fusion stages register | head -1`: the reader leaves early; no "internal error",
+    exit 0. (A 4 KiB pipe, so that the 18 KB of help cannot all fit before it closes.)"""
+    import fcntl
+    import os
+
+    read_fd, write_fd = os.pipe()
+    fcntl.fcntl(write_fd, fcntl.F_SETPIPE_SZ, 4096)
+    proc = subprocess.Popen(
+        [*FUSION, "stages", "register"], stdout=write_fd, stderr=subprocess.PIPE
+    )
+    os.close(write_fd)
+    with os.fdopen(read_fd, "rb") as reader:
+        assert reader.readline().startswith(b"register:")
+    assert proc.stderr is not None
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0 and err == "", err

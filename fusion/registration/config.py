@@ -178,12 +178,12 @@ class RegistrationConfig(StrictModel):
     hints: HintsConfig = Field(default_factory=HintsConfig)
     """Optional initial transform, target region, point pairs, known distance."""
     coarse: SerializeAsAny[RegistratorConfig] | None = Field(default_factory=_default_coarse)
-    """Coarse global registrator (`{type: ransac_fpfh}`, `{type: fgr_fpfh}`), or null to start
-    from the hints alone."""
+    """Coarse global registrator (`{type: ransac_fpfh}`, `{type: fgr_fpfh}`; with the `learned`
+    extra `{type: deepgmr}`), or null to start from the hints alone."""
     fine: list[SerializeAsAny[RegistratorConfig]] = Field(default_factory=_default_fine)
     """Fine registrators run in order, e.g. `[{type: icp_point_to_point, with_scale: true},
     {type: gicp}]`; types: icp_point_to_point, icp_point_to_plane, gicp, small_gicp, cpd,
-    cpd_probreg."""
+    cpd_probreg; with the `learned` extra rpmnet (and deepgmr)."""
     fine_first_points: int | None = Field(default=1000, gt=10)
     """With several fine steps, the first runs on a random subset of this many preprocessed
     source points (it only brings the coarse alignment into the next step's range; the later

@@ -99,7 +99,10 @@ def _build(cfg: _LearnedConfig) -> Registrator:
 
 
 register_registrator(
-    "deepgmr", DeepGmrConfig, _build, "coarse (any rotation): DeepGMR-style learned GMM (torch)"
+    "deepgmr",
+    DeepGmrConfig,
+    _build,
+    "coarse (any rotation): DeepGMR-style learned GMM, maximum-likelihood pose (torch)",
 )
 register_registrator(
     "rpmnet", RpmNetConfig, _build, "coarse/fine: RPM-Net-style learned soft matching (torch)"
