@@ -171,8 +171,12 @@ def main(argv: list[str] | None = None) -> int:
             e = (
                 pair_errors(T, p)
                 if T is not None
-                else {"rot_deg": 180.0, "trans_rel": 1.0, "scale_rel": 1.0}
-                | {"rot_one_truth_deg": 180.0}
+                else {
+                    "rot_deg": 180.0,
+                    "trans_rel": 1.0,
+                    "scale_rel": 1.0,
+                    "rot_one_truth_deg": 180.0,
+                }
             )
             ok = e["rot_deg"] < 1.0 and e["trans_rel"] < 0.01 and e["scale_rel"] < 0.01
             recs.append({**e, "success": ok, "time_s": dt, "network_s": net})

@@ -85,7 +85,9 @@ def log_likelihood(points: F64, mix: Mixture, floor_radii: float) -> float:
     return float(_posteriors(_features(points), _Widened.of(mix, floor_radii**2))[1].mean())
 
 
-def refine_mixture(points: F64, mix: Mixture, iterations: int, floor_radii: float) -> Mixture:
+def refine_mixture(
+    points: F64, mix: Mixture, iterations: int, floor_radii: float = 0.01
+) -> Mixture:
     """``iterations`` of expectation-maximisation of the mixture on (N, 3) points, from
     ``mix`` (posteriors with the covariances widened by ``floor_radii``²; a component that
     keeps fewer than 3 points' worth of posterior keeps its previous parameters)."""

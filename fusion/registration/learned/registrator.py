@@ -80,28 +80,6 @@ class LearnedRegistrator:
             weights = out["w"][0].cpu().numpy().round(4).tolist()
             return to_sim3(out["s"], out["R"], out["t"]), {"component_weights": weights}, mix
 
-    def solve_ml(
-        self, T_net: Sim3, mix: Mixture, source_n: F64, target_n: F64
-    ) -> tuple[Sim3, bool, dict[str, Any]]:
-        """DeepGMR's maximum-likelihood pose (normalised frames) from its closed form
-        ``T_net``: the target's mixture refined on ``target_n`` (its normalised points),
-        then the pose of ``source_n`` under it (:mod:`.mixture`)."""
-        assert isinstance(self.cfg, DeepGmrConfig)
-        t0 = time.perf_counter()
-        mix = refine_mixture(target_n, mix, self.cfg.mixture_iterations, floor_radii=0.01)
-        r = ml_similarity(source_n, mix, T_net, iterations=self.cfg.ml_iterations)
-        return (
-            r.T,
-            r.converged,
-            {
-                "solve": "ml",
-                "ml_iterations": r.iterations,
-                "ml_converged": r.converged,
-                "ml_log_likelihood": r.log_likelihood,
-                "ml_s": time.perf_counter() - t0,
-            },
-        )
-
     def register(
         self,
         source: F64,
@@ -128,17 +106,23 @@ class LearnedRegistrator:
         iterations = len(diag.get("beta", [])) or 1
         converged = True
         if isinstance(self.cfg, DeepGmrConfig) and self.cfg.solve == "ml" and mix is not None:
-            n = self.cfg.ml_points
-            closed_form = T_net
-            T_net, converged, ml = self.solve_ml(
-                closed_form,
-                mix,
-                T_ns.apply(pick_points(moved, n, rng)),
-                T_nt.apply(pick_points(target, n, rng)),
+            # DeepGMR's maximum-likelihood pose from its closed form (normalised frames): the
+            # target's mixture refined on its points, then the source's pose under it
+            t_ml, n = time.perf_counter(), self.cfg.ml_points
+            source_n = T_ns.apply(pick_points(moved, n, rng))
+            target_n = T_nt.apply(pick_points(target, n, rng))
+            mix = refine_mixture(target_n, mix, self.cfg.mixture_iterations)
+            ml = ml_similarity(source_n, mix, T_net, iterations=self.cfg.ml_iterations)
+            closed = fold_back(T_net, T_ns, T_nt) @ T_target_source_init
+            diag.update(
+                solve="ml",
+                ml_iterations=ml.iterations,
+                ml_converged=ml.converged,
+                ml_log_likelihood=ml.log_likelihood,
+                ml_s=time.perf_counter() - t_ml,
+                closed_form_matrix=closed.matrix.tolist(),
             )
-            closed = fold_back(closed_form, T_ns, T_nt) @ T_target_source_init
-            diag.update(ml, closed_form_matrix=closed.matrix.tolist())
-            iterations += ml["ml_iterations"]
+            T_net, converged, iterations = ml.T, ml.converged, iterations + ml.iterations
         T = fold_back(T_net, T_ns, T_nt) @ T_target_source_init
         res = self.cfg.resolution or 1.5 * median_spacing(target, seed=seed)
         diagnostics: dict[str, Any] = {
