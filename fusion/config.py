@@ -18,6 +18,7 @@ before anything runs, and every error names the file, the key path and what was 
 from __future__ import annotations
 
 import difflib
+import math
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -64,8 +65,6 @@ class ExecutorConfig(StrictModel):
     @field_validator("max_memory", mode="before")
     @classmethod
     def _size(cls, v: object) -> object:
-        from fusion.memory import parse_bytes
-
         if v is None or (isinstance(v, str) and v.strip().lower() in ("", "none")):
             return None
         if not isinstance(v, (int, float, str)):
@@ -106,6 +105,50 @@ class RunConfig(StrictModel):
         if set(v) == {"."}:
             raise ValueError(f"a run name of only dots would put the run outside runs/, got {v!r}")
         return v
+
+
+_UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1000,
+    "kb": 1000,
+    "m": 1000**2,
+    "mb": 1000**2,
+    "g": 1000**3,
+    "gb": 1000**3,
+    "t": 1000**4,
+    "tb": 1000**4,
+    "kib": 1 << 10,
+    "mib": 1 << 20,
+    "gib": 1 << 30,
+    "tib": 1 << 40,
+}
+_SIZE = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([a-zA-Z]*)\s*$")
+
+
+def parse_bytes(value: int | float | str) -> int:
+    """``4GiB``, ``512MB``, ``1.5G``, ``2_000_000`` or an int → bytes (K/M/G/T are powers of
+    1000, KiB/MiB/GiB/TiB of 1024).
+
+    Raises:
+        ValueError: not a positive size.
+    """
+    if isinstance(value, bool):
+        raise ValueError(f"expected a size such as '4GiB' or '512MB', got {value!r}")
+    if isinstance(value, (int, float)):
+        number, unit = float(value), ""
+    else:
+        m = _SIZE.match(value.replace("_", ""))
+        if m is None or m.group(2).lower() not in _UNITS:
+            raise ValueError(f"expected a size such as '4GiB' or '512MB', got {value!r}")
+        number, unit = float(m.group(1)), m.group(2).lower()
+    total = number * _UNITS[unit]
+    if not math.isfinite(total) or total > 2**63:
+        raise ValueError(f"expected a size below 8 EiB, got {value!r}")
+    size = int(total)
+    if size <= 0:
+        raise ValueError(f"expected a positive size, got {value!r}")
+    return size
 
 
 # --------------------------------------------------------------------------- YAML + overrides

@@ -14,16 +14,14 @@ the stage writes anything. The figures are rough (±50 %): a budget, not a guara
 
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from fusion.config import ExecutorConfig
+from fusion.config import parse_bytes as parse_bytes  # sizes are parsed with the config
 from fusion.errors import ResourceError
-
-if TYPE_CHECKING:
-    from fusion.config import ExecutorConfig
+from fusion.io.las import las_info
 
 MiB = 1 << 20
 BASE_BYTES = 256 * MiB
@@ -34,49 +32,6 @@ MIN_BYTES_PER_POINT = 100
 """The least bytes a point of any chunked stage (align); the floor of :func:`check_floor`."""
 MIN_CHUNK_POINTS = 50_000
 """Chunks are not made smaller than this (or the configured size, if smaller) to fit."""
-
-_UNITS = {
-    "": 1,
-    "b": 1,
-    "k": 1000,
-    "kb": 1000,
-    "m": 1000**2,
-    "mb": 1000**2,
-    "g": 1000**3,
-    "gb": 1000**3,
-    "t": 1000**4,
-    "tb": 1000**4,
-    "kib": 1 << 10,
-    "mib": 1 << 20,
-    "gib": 1 << 30,
-    "tib": 1 << 40,
-}
-_SIZE = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*([a-zA-Z]*)\s*$")
-
-
-def parse_bytes(value: int | float | str) -> int:
-    """``4GiB``, ``512MB``, ``1.5G``, ``2_000_000`` or an int → bytes (K/M/G/T are powers of
-    1000, KiB/MiB/GiB/TiB of 1024).
-
-    Raises:
-        ValueError: not a positive size.
-    """
-    if isinstance(value, bool):
-        raise ValueError(f"expected a size such as '4GiB' or '512MB', got {value!r}")
-    if isinstance(value, (int, float)):
-        number, unit = float(value), ""
-    else:
-        m = _SIZE.match(value.replace("_", ""))
-        if m is None or m.group(2).lower() not in _UNITS:
-            raise ValueError(f"expected a size such as '4GiB' or '512MB', got {value!r}")
-        number, unit = float(m.group(1)), m.group(2).lower()
-    total = number * _UNITS[unit]
-    if not math.isfinite(total) or total > 2**63:
-        raise ValueError(f"expected a size below 8 EiB, got {value!r}")
-    size = int(total)
-    if size <= 0:
-        raise ValueError(f"expected a positive size, got {value!r}")
-    return size
 
 
 @dataclass(frozen=True)
@@ -166,8 +121,6 @@ def check_floor(stage: str, budget: int) -> None:
 def cloud_points(path: Path) -> int:
     """The number of points of a cloud file: the LAS/LAZ header's count, else an upper bound
     from the file size (12 bytes a point: three float32)."""
-    from fusion.io.las import las_info
-
     if path.suffix.lower() in (".las", ".laz"):
         return int(las_info(path).point_count)
     return max(path.stat().st_size // 12, 1)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
 from typing import ClassVar
 
 from pydantic import Field
@@ -32,6 +34,8 @@ class WriteConfig(StageConfig):
     """Steps."""
     fail: bool = False
     """Raise half-way (to test that failed stages leave nothing)."""
+    wait_for: str | None = None
+    """Before writing, wait (at most 60 s) until this file exists (to hold a run in flight)."""
 
 
 @register_stage
@@ -47,6 +51,9 @@ class WriteLines(Stage):
         assert isinstance(cfg, WriteConfig)
         CALLS[ctx.name] = CALLS.get(ctx.name, 0) + 1
         out = ctx.out_dir / "lines.txt"
+        deadline = time.monotonic() + 60
+        while cfg.wait_for and not Path(cfg.wait_for).exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
         lines = [f"{ctx.name} {i} seed={ctx.seed}" for i in range(cfg.count)]
         if "text" in ctx.inputs:
             lines += ctx.inputs["text"].read_text().splitlines()

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pipeline_stages
@@ -44,9 +45,11 @@ def test_run_writes_artefacts_resolved_config_and_manifest(tmp_path: Path) -> No
     resolved = yaml.safe_load((run / RESOLVED_CONFIG).read_text())
     assert resolved["stages"]["second"]["count"] == 1
     assert result.records[0].status == "ran"
-    # No temporary folders are left behind.
+    # Each stage is a link to its one version folder; nothing else is left behind (no lock).
+    versions = {p.name: os.readlink(p) for p in run.iterdir() if p.is_symlink()}
+    assert sorted(versions) == ["first", "second"]
     assert sorted(p.name for p in run.iterdir()) == sorted(
-        [".hash_cache.json", MANIFEST, RESOLVED_CONFIG, "first", "second"]
+        [".hash_cache.json", MANIFEST, RESOLVED_CONFIG, "first", "second", *versions.values()]
     )
 
 
@@ -101,7 +104,10 @@ def test_failed_stage_keeps_previous_complete_result(tmp_path: Path) -> None:
             _plan(tmp_path, overrides=("second.fail=true", "second.count=5")), run, progress=False
         )
     assert (run / "second" / "lines.txt").read_text() == before
-    assert not [p for p in run.iterdir() if p.name.startswith(".second")]
+    # Only the current version folder stays: the failed run's was removed.
+    assert [p.name for p in run.iterdir() if p.name.startswith(".second")] == [
+        os.readlink(run / "second")
+    ]
     manifest = json.loads((run / MANIFEST).read_text())
     assert manifest["status"] == "failed" and "asked to fail" in manifest["error"]
 

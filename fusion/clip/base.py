@@ -3,25 +3,22 @@
 A clipper type is a config model (a :class:`ClipperConfig` subclass whose ``type`` is a
 ``Literal`` of its name) plus a factory ``(config, ClipInputs) -> Region``. Built-in types are
 registered by explicit imports in :mod:`fusion.clip`; third parties add theirs through the
-entry-point group ``fusion.clippers`` (each entry point names a callable ``register(fn)`` that
-calls :func:`register_clipper`).
+entry-point group ``fusion.clippers`` (each entry point names a :class:`ClipperEntry`; see
+:mod:`fusion.registry`).
 """
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
 from typing import Any, Protocol
 
 from pydantic import ValidationError
 
-from fusion.config import StrictModel, suggest, validation_to_config_error
+from fusion.config import StrictModel, validation_to_config_error
 from fusion.errors import ConfigError
+from fusion.registry import ConfigEntry, Registry
 from fusion.types import F64, CameraView
-
-log = logging.getLogger(__name__)
 
 
 class ClipperConfig(StrictModel):
@@ -64,46 +61,30 @@ class Region(Protocol):
 Factory = Callable[[Any, ClipInputs], Region]
 
 
-@dataclass(frozen=True)
-class ClipperEntry:
-    """One registry entry: its config model, its factory and a one-line summary."""
-
-    name: str
-    config: type[ClipperConfig]
-    factory: Factory
-    summary: str
+ClipperEntry = ConfigEntry[ClipperConfig, Factory]
+"""One registry entry: its config model, its factory and a one-line summary."""
 
 
-CLIPPERS: dict[str, ClipperEntry] = {}
-"""Registered clipper types by name."""
-_plugins_loaded = False
+CLIPPERS: Registry[ClipperEntry] = Registry("clipper", group="fusion.clippers")
+"""Registered clipper types by name; the built-ins register on importing :mod:`fusion.clip`,
+plug-ins through the entry-point group ``fusion.clippers``."""
 
 
 def register_clipper(
     name: str, config: type[ClipperConfig], factory: Factory, summary: str = ""
 ) -> None:
     """Add a clipper type to the registry (a later registration replaces an earlier one)."""
-    CLIPPERS[name] = ClipperEntry(name, config, factory, summary)
+    CLIPPERS.register(name, ClipperEntry(name, config, factory, summary))
 
 
-def registry() -> dict[str, ClipperEntry]:
+def registry() -> Registry[ClipperEntry]:
     """The registry with the built-in types and entry-point plug-ins loaded."""
-    global _plugins_loaded
-    import fusion.clip.regions  # noqa: F401  registers the built-in types
-
-    if not _plugins_loaded:
-        _plugins_loaded = True
-        for ep in entry_points(group="fusion.clippers"):
-            try:
-                ep.load()(register_clipper)
-            except Exception as exc:  # a broken plug-in must not break the built-ins
-                log.warning("could not load clipper plug-in %r: %s", ep.name, exc)
     return CLIPPERS
 
 
 def known_names() -> list[str]:
     """Sorted names of the registered clipper types."""
-    return sorted(registry())
+    return CLIPPERS.names()
 
 
 def validate_clipper_config(data: Any) -> ClipperConfig:
@@ -116,16 +97,7 @@ def validate_clipper_config(data: Any) -> ClipperConfig:
         return data
     if not isinstance(data, dict):
         raise ConfigError(f"expected a mapping with a 'type', got {data!r}", key="method")
-    reg = registry()
-    name = data.get("type")
-    if name not in reg:
-        names = known_names()
-        raise ConfigError(
-            f"unknown clipper type {name!r}{suggest(str(name), names)} "
-            f"(known types: {', '.join(names)})",
-            key="method.type",
-        )
-    model = reg[str(name)].config
+    model = CLIPPERS.lookup(data.get("type"), key="method.type").config
     try:
         return model.model_validate(data)
     except ValidationError as exc:
@@ -140,4 +112,4 @@ def build_region(config: ClipperConfig | dict[str, Any], inputs: ClipInputs) -> 
             degenerate points, missing cameras or reference).
     """
     cfg = validate_clipper_config(config)
-    return registry()[cfg.type].factory(cfg, inputs)
+    return CLIPPERS[cfg.type].factory(cfg, inputs)

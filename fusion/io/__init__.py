@@ -2,8 +2,8 @@
 
 ``read_cloud(path)`` and ``write_cloud(path, cloud)`` dispatch on the file's extension (or, for
 a folder, on its content: a COLMAP reconstruction). Third parties add formats through the
-entry-point groups ``fusion.readers`` / ``fusion.writers`` (each entry point names a callable
-``register(registry)``).
+entry-point groups ``fusion.readers`` / ``fusion.writers`` (each entry point is named after the
+format and names its reader or writer function; see :mod:`fusion.registry`).
 """
 
 from __future__ import annotations

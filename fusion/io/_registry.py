@@ -1,18 +1,14 @@
-"""The reader/writer registry behind :func:`fusion.io.read_cloud` and :func:`write_cloud`."""
+"""The reader/writer registries behind :func:`fusion.io.read_cloud` and :func:`write_cloud`."""
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
 from fusion.errors import InputError
+from fusion.registry import Registry
 from fusion.types import Cloud
-
-log = logging.getLogger(__name__)
-
 
 Reader = Callable[..., Cloud]
 """``reader(path, **options) -> Cloud``; raises :class:`InputError` on bad input."""
@@ -20,39 +16,25 @@ Writer = Callable[..., None]
 """``writer(path, cloud, **options)``; writes atomically (temp name, then rename)."""
 
 
-READERS: dict[str, Reader] = {}
+READERS: Registry[Reader] = Registry("reader", group="fusion.readers")
 """Format name → reader. Format names are lower-case extensions without the dot (``las``)."""
-WRITERS: dict[str, Writer] = {}
+WRITERS: Registry[Writer] = Registry("writer", group="fusion.writers")
 """Format name → writer."""
 _FOLDER_FORMATS: dict[str, Callable[[Path], bool]] = {}
-_plugins_loaded = False
 
 
 def register_reader(
     fmt: str, reader: Reader, *, folder_probe: Callable[[Path], bool] | None = None
 ) -> None:
     """Register ``reader`` for format ``fmt``; ``folder_probe`` recognises folder formats."""
-    READERS[fmt.lower()] = reader
+    READERS.register(fmt.lower(), reader)
     if folder_probe is not None:
         _FOLDER_FORMATS[fmt.lower()] = folder_probe
 
 
 def register_writer(fmt: str, writer: Writer) -> None:
     """Register ``writer`` for format ``fmt``."""
-    WRITERS[fmt.lower()] = writer
-
-
-def _load_plugins() -> None:
-    global _plugins_loaded
-    if _plugins_loaded:
-        return
-    _plugins_loaded = True
-    for group in ("fusion.readers", "fusion.writers"):
-        for ep in entry_points(group=group):
-            try:
-                ep.load()(__import__(__name__, fromlist=["_"]))
-            except Exception as exc:  # a broken plug-in must not break the built-ins
-                log.warning("could not load %s plug-in %r: %s", group, ep.name, exc)
+    WRITERS.register(fmt.lower(), writer)
 
 
 def cloud_format(path: str | Path) -> str:
@@ -61,7 +43,6 @@ def cloud_format(path: str | Path) -> str:
     Raises:
         InputError: the extension (or folder) is not a known point-cloud format.
     """
-    _load_plugins()
     p = Path(path)
     if p.is_dir():
         for fmt, probe in _FOLDER_FORMATS.items():
@@ -100,9 +81,9 @@ def write_cloud(path: str | Path, cloud: Cloud, **options: Any) -> Path:
     """
     p = Path(path)
     fmt = p.suffix.lower().lstrip(".")
-    _load_plugins()
     if fmt not in WRITERS:
-        known = ", ".join(sorted(WRITERS))
-        raise InputError(p, f"cannot write file type '.{fmt}'", expected=f"one of {known}")
+        raise InputError(
+            p, f"cannot write file type '.{fmt}'", expected="one of " + ", ".join(WRITERS.names())
+        )
     WRITERS[fmt](p, cloud, **options)
     return p

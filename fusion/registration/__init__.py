@@ -2,10 +2,14 @@
 
 ``register_clouds(source, target, RegistrationConfig())`` runs preprocess → scale search with a
 coarse registrator → fine chain → checks. Registrators live in a registry (``registry()``),
-filled by :mod:`fusion.registration.classical` and the entry-point group ``fusion.registrators``.
+filled by the explicit imports below and the entry-point group ``fusion.registrators``.
 """
 
 from __future__ import annotations
+
+# The built-in registrators register themselves on import; the learned ones import no torch.
+from fusion.registration import classical as _classical  # noqa: F401  isort: skip
+from fusion.registration import learned as _learned  # noqa: F401  isort: skip
 
 from fusion.registration.base import (
     REGISTRATORS,

@@ -3,8 +3,8 @@
 A registrator type is a config model (a :class:`RegistratorConfig` subclass whose ``type`` is
 a ``Literal`` of its name) plus a factory ``config -> Registrator``. Built-in types are
 registered by explicit imports in :mod:`fusion.registration`; third parties add theirs through
-the entry-point group ``fusion.registrators`` (each entry point names a callable
-``register(registry)`` that calls :func:`register_registrator`).
+the entry-point group ``fusion.registrators`` (each entry point names a
+:class:`RegistratorEntry`; see :mod:`fusion.registry`).
 
 Algorithms never see the config model: the factory turns a config section into a configured
 object, so the classical code runs the same from Python, the CLI or a pipeline stage.
@@ -12,20 +12,15 @@ object, so the classical code runs the same from Python, the CLI or a pipeline s
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
-from dataclasses import dataclass
-from importlib.metadata import entry_points
 from typing import Any, Protocol
 
 from pydantic import ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from fusion.config import StrictModel, suggest
-from fusion.errors import ConfigError
+from fusion.config import StrictModel, suggest, validation_to_config_error
+from fusion.registry import ConfigEntry, Registry
 from fusion.types import F64, RegistrationResult, Sim3
-
-log = logging.getLogger(__name__)
 
 
 class RegistratorConfig(StrictModel):
@@ -62,47 +57,30 @@ class Registrator(Protocol):
 Factory = Callable[[Any], Registrator]
 
 
-@dataclass(frozen=True)
-class RegistratorEntry:
-    """One registry entry: its config model, its factory and a one-line summary."""
-
-    name: str
-    config: type[RegistratorConfig]
-    factory: Factory
-    summary: str
+RegistratorEntry = ConfigEntry[RegistratorConfig, Factory]
+"""One registry entry: its config model, its factory and a one-line summary."""
 
 
-REGISTRATORS: dict[str, RegistratorEntry] = {}
-"""Registered registrator types by name."""
-_plugins_loaded = False
+REGISTRATORS: Registry[RegistratorEntry] = Registry("registrator", group="fusion.registrators")
+"""Registered registrator types by name; the built-ins register on importing
+:mod:`fusion.registration`, plug-ins through the entry-point group ``fusion.registrators``."""
 
 
 def register_registrator(
     name: str, config: type[RegistratorConfig], factory: Factory, summary: str = ""
 ) -> None:
     """Add a registrator type to the registry (a later registration replaces an earlier one)."""
-    REGISTRATORS[name] = RegistratorEntry(name, config, factory, summary)
+    REGISTRATORS.register(name, RegistratorEntry(name, config, factory, summary))
 
 
-def registry() -> dict[str, RegistratorEntry]:
+def registry() -> Registry[RegistratorEntry]:
     """The registry with the built-in types and the entry-point plug-ins loaded."""
-    global _plugins_loaded
-    import fusion.registration.classical  # noqa: F401  registers the built-in types
-    import fusion.registration.learned as _learned  # noqa: F401  deepgmr, rpmnet; no torch
-
-    if not _plugins_loaded:
-        _plugins_loaded = True
-        for ep in entry_points(group="fusion.registrators"):
-            try:
-                ep.load()(register_registrator)
-            except Exception as exc:  # a broken plug-in must not break the built-ins
-                log.warning("could not load registrator plug-in %r: %s", ep.name, exc)
     return REGISTRATORS
 
 
 def known_names() -> list[str]:
     """Sorted names of the registered registrator types."""
-    return sorted(registry())
+    return REGISTRATORS.names()
 
 
 def validate_registrator_config(data: Any) -> RegistratorConfig:
@@ -120,28 +98,20 @@ def validate_registrator_config(data: Any) -> RegistratorConfig:
             [InitErrorDetails(type="dict_type", loc=(), input=data)],
         )
     name = data.get("type")
-    reg = registry()
-    if name not in reg:
-        names = sorted(reg)
+    if name not in REGISTRATORS:
         raise ValidationError.from_exception_data(
             "registrator",
             [
                 InitErrorDetails(
                     type=PydanticCustomError(
-                        "unknown_registrator",
-                        "unknown registrator type {name}{hint} (known types: {known})",
-                        {
-                            "name": repr(name),
-                            "hint": suggest(str(name), names),
-                            "known": ", ".join(names),
-                        },
+                        "unknown_registrator", "{message}", {"message": REGISTRATORS.unknown(name)}
                     ),
                     loc=("type",),
                     input=name,
                 )
             ],
         )
-    return reg[str(name)].config.model_validate(data)
+    return REGISTRATORS[str(name)].config.model_validate(data)
 
 
 def validate_sections(value: Any, handler: Any, *, many: bool) -> Any:
@@ -220,12 +190,5 @@ def build_registrator(config: RegistratorConfig | dict[str, Any]) -> Registrator
     try:
         cfg = validate_registrator_config(config)
     except ValidationError as exc:
-        from fusion.config import validation_to_config_error
-
         raise validation_to_config_error(exc, RegistratorConfig, file=None) from None
-    entry = registry().get(cfg.type)
-    if entry is None:  # a model instance of an unregistered type
-        raise ConfigError(
-            f"unknown registrator type '{cfg.type}' (known types: {', '.join(known_names())})"
-        )
-    return entry.factory(cfg)
+    return REGISTRATORS.lookup(cfg.type, key="type").factory(cfg)
