@@ -371,23 +371,28 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from fusion.metrics.sample import read_subsample
-    from fusion.report import collect, write_report
+    from fusion.report import report_run
+    from fusion.report.make import options_of, report_stage_name
+    from fusion.report.run import load_run
 
     run_dir = Path(args.run_dir)
     if not (run_dir / "manifest.json").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no manifest.json)")
-    cloud, total, reference = (None, None, None)
-    if args.cloud:
-        cloud, total = read_subsample(
-            Path(args.cloud), args.view_points, keep_attributes=("source",)
-        )
-    if args.reference:
-        reference, _ = read_subsample(Path(args.reference), 500_000, seed=1)
-    rep = collect(
-        run_dir, cloud, Path(args.cloud).name if args.cloud else "", total, reference=reference
+    run = load_run(run_dir)
+    options = options_of(run, report_stage_name(run))
+    if args.view_points is not None:
+        if args.view_points <= 0:
+            raise ConfigError(
+                f"expected a positive count, got {args.view_points}", key="--view-points"
+            )
+        options = options.model_copy(update={"view_points": args.view_points})
+    html_path, md_path = report_run(
+        run_dir,
+        Path(args.out) if args.out else None,
+        options=options,
+        cloud=Path(args.cloud) if args.cloud else None,
+        reference=Path(args.reference) if args.reference else None,
     )
-    html_path, md_path = write_report(rep, Path(args.out) if args.out else run_dir / "report")
     _out(f"wrote {html_path} (open it in a browser) and {md_path}")
     return 0
 
@@ -799,12 +804,21 @@ def build_parser() -> argparse.ArgumentParser:
         "report", _cmd_report, "Write the HTML accuracy report (and report.md) of a run directory."
     )
     p.add_argument("run_dir", help="a run directory (holding manifest.json)")
-    p.add_argument("--cloud", help="a cloud to show in the views and the 3D view")
+    p.add_argument(
+        "--cloud",
+        help="a cloud to show in the picture, the views and the 3D view (default: the one the "
+        "run's report stage shows, else the run's best cloud: fused, clipped, registered, ...)",
+    )
     p.add_argument(
         "--reference", help="colour a view of --cloud by its distance to this reference cloud"
     )
-    p.add_argument("--view-points", type=int, default=40_000, help="points drawn in the views")
-    p.add_argument("--out", help="output folder (default: RUN_DIR/report)")
+    p.add_argument(
+        "--view-points",
+        type=int,
+        default=None,
+        help="points drawn in the views (default: the run's report stage's view_points)",
+    )
+    p.add_argument("--out", help="output folder (default: the run's report stage folder)")
 
     p = add(
         "info", _cmd_info, "Describe a point-cloud file (LAS headers are read without the points)."

@@ -41,13 +41,14 @@ def cloud_views(xyz: NDArray[np.float64], rgb: NDArray[np.uint8] | None, title: 
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
     c = _colours(rgb, xyz[:, 2])
-    a.scatter(xyz[:, 0], xyz[:, 1], c=c, s=0.3, linewidths=0, cmap="viridis")
+    cmap = "viridis" if rgb is None else None
+    a.scatter(xyz[:, 0], xyz[:, 1], c=c, s=0.3, linewidths=0, cmap=cmap)
     a.set_aspect("equal")
     a.set_title("top view")  # the figure's caption names the cloud
     a.set_xlabel("x")
     a.set_ylabel("y")
     order = np.argsort(xyz[:, 1])[::-1]  # draw far points first
-    b.scatter(xyz[order, 0], xyz[order, 2], c=c[order], s=0.3, linewidths=0, cmap="viridis")
+    b.scatter(xyz[order, 0], xyz[order, 2], c=c[order], s=0.3, linewidths=0, cmap=cmap)
     b.set_aspect("equal")
     b.set_title("side view")
     b.set_xlabel("x")
@@ -145,3 +146,80 @@ def cloud_views_by_value(
     fig, a, b = _two_views(xyz, draw, title)
     fig.colorbar(mappable[0], ax=[a, b], label=label, shrink=0.8)
     return _save(fig)
+
+
+def cloud_picture(
+    xyz: NDArray[np.float64],
+    rgb: NDArray[np.uint8] | None,
+    *,
+    width_px: int = 1000,
+    height_px: int = 600,
+    azimuth_deg: float = -35.0,
+    elevation_deg: float = 30.0,
+) -> bytes:
+    """An oblique picture of (n, 3) points (orthographic, seen from ``azimuth_deg`` about z and
+    ``elevation_deg`` above the horizon), each point a small square, the nearest point winning
+    each pixel, farther points slightly darker; coloured by rgb, else by height. PNG bytes."""
+    from PIL import Image
+
+    img = np.full((height_px, width_px, 3), 255, dtype=np.uint8)
+    if len(xyz):
+        a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+        c, s = np.cos(a), np.sin(a)
+        x = c * xyz[:, 0] - s * xyz[:, 1]
+        y = s * xyz[:, 0] + c * xyz[:, 1]
+        v = xyz[:, 2] * np.cos(e) + y * np.sin(e)  # screen up
+        depth = y * np.cos(e) - xyz[:, 2] * np.sin(e)  # larger: farther from the viewer
+        # Framed on the 0.5–99.5 percentiles: a few far outliers must not shrink the object.
+        (u0, u1), (v0, v1) = np.percentile(x, [0.5, 99.5]), np.percentile(v, [0.5, 99.5])
+        u, v = x - u0, v - v0
+        scale = 0.94 * min(width_px / max(u1 - u0, 1e-9), height_px / max(v1 - v0, 1e-9))
+        col = (0.03 * width_px + u * scale).astype(np.int64)
+        row = (height_px - 1 - 0.03 * height_px - v * scale).astype(np.int64)
+        colours = _picture_colours(rgb, xyz[:, 2], depth)
+        area_px = (u1 - u0) * (v1 - v0) * scale**2  # the object's frame on the picture
+        _splat(img, row, col, depth, colours, area_px / max(len(xyz), 1))
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
+def _picture_colours(
+    rgb: NDArray[np.uint8] | None, z: NDArray[np.float64], depth: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    if rgb is not None:
+        base = rgb.astype(np.float64)
+    else:
+        plt = _plt()
+        t = (z - z.min()) / max(float(np.ptp(z)), 1e-9)
+        base = plt.get_cmap("viridis")(t)[:, :3] * 255.0
+    shade = (depth - depth.min()) / max(float(np.ptp(depth)), 1e-9)
+    return base * (1.0 - 0.35 * shade)[:, None]
+
+
+def _splat(
+    img: NDArray[np.uint8],
+    row: NDArray[np.int64],
+    col: NDArray[np.int64],
+    depth: NDArray[np.float64],
+    colours: NDArray[np.float64],
+    px_per_point: float,
+) -> None:
+    """Draw each point as a square of about the picture area per point (1 to 4 pixels a
+    side, so that surfaces close up); the nearest point wins each pixel."""
+    h, w = img.shape[:2]
+    side = int(np.clip(round(np.sqrt(px_per_point)), 1, 4))
+    n = len(row)
+    offsets = [(dr, dc) for dr in range(side) for dc in range(side)]
+    rr = np.concatenate([row + dr for dr, _ in offsets])
+    cc = np.concatenate([col + dc for _, dc in offsets])
+    which = np.tile(np.arange(n), len(offsets))
+    inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+    pix = rr[inside] * w + cc[inside]
+    which = which[inside]
+    order = np.lexsort((depth[which], pix))
+    pix, which = pix[order], which[order]
+    first = np.ones(len(pix), dtype=bool)
+    first[1:] = pix[1:] != pix[:-1]
+    flat = img.reshape(-1, 3)
+    flat[pix[first]] = np.clip(colours[which[first]], 0, 255).astype(np.uint8)

@@ -1,0 +1,98 @@
+"""The quality check: pass / warn / fail per stage from the stages' artefacts, thresholds from
+the report's config, failed and degraded runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from pydantic import ValidationError
+from report_runs import make_run
+
+from fusion.report import QualityThresholds, ReportOptions
+from fusion.report.quality import StageCheck, quality_check
+from fusion.report.run import load_run
+from fusion.stages.report import ReportConfig
+
+
+def _rows(
+    tmp_path: Path, th: QualityThresholds | None = None, **kw: object
+) -> dict[str, StageCheck]:
+    run = load_run(make_run(tmp_path, **kw))  # type: ignore[arg-type]
+    return {r.stage: r for r in quality_check(run, th or QualityThresholds(), writer="report")}
+
+
+def _check(row: StageCheck, label: str) -> tuple[str, str]:
+    c = next(c for c in row.checks if c.label.startswith(label))
+    return c.status, c.figure
+
+
+def test_a_good_run_passes_every_stage_with_its_figures(tmp_path: Path) -> None:
+    rows = _rows(tmp_path)
+    assert list(rows) == ["scene", "sfm", "align", "register", "clip", "fuse", "metrics"]
+    assert {r.status for r in rows.values()} == {"pass"}
+    assert _check(rows["sfm"], "images registered") == ("pass", "24 of 24 (100.0 %)")
+    assert _check(rows["align"], "axis confidence")[1] == "0.930"
+    assert _check(rows["register"], "inlier RMSE")[1].startswith("4.00 mm (0.40 ×")
+    assert _check(rows["register"], "σ translation")[1] == "x 2.00 mm, y 1.00 mm, z 4.00 mm"
+    assert _check(rows["fuse"], "voxels seen by both")[1] == "4,000 of 10,000 voxels (40.0 %)"
+    assert _check(rows["metrics"], "rotation error vs truth") == ("pass", "0.080°")
+    assert _check(rows["clip"], "reference points kept")[1] == "9,500 of 10,000 (95.0 %)"
+
+
+def test_sfm_that_registered_60_percent_of_the_images_warns(tmp_path: Path) -> None:
+    rows = _rows(tmp_path, images_given=20, images_registered=12)
+    assert rows["sfm"].status == "warn"
+    assert _check(rows["sfm"], "images registered") == ("warn", "12 of 20 (60.0 %)")
+    assert rows["align"].status == "pass"
+
+
+def test_low_confidence_alignment_warns(tmp_path: Path) -> None:
+    rows = _rows(tmp_path, align_confidence=0.41)
+    assert rows["align"].status == "warn"
+    assert _check(rows["align"], "axis confidence") == ("warn", "0.410")
+
+
+def test_refused_registration_is_a_fail_row_quoting_its_message(tmp_path: Path) -> None:
+    message = "registration refused: fitness 0.412 below 0.700 (fitness 0.412, inlier RMSE 0.02)"
+    rows = _rows(tmp_path, fail=("register", "RegistrationFailed", message))
+    assert rows["register"].status == "fail"
+    assert rows["register"].checks[0].figure == message
+    assert rows["sfm"].status == rows["align"].status == "pass"  # what succeeded is reported
+    assert rows["clip"].status == rows["fuse"].status == "not run"
+
+
+def test_sigma_and_degeneracy_are_judged_only_where_registration_json_has_them(
+    tmp_path: Path,
+) -> None:
+    flagged = _rows(tmp_path / "a", verdict="accepted_flagged")
+    status, words = _check(flagged["register"], "constrained in every direction")
+    assert status == "warn" and "sliding along z" in words
+    assert flagged["register"].status == "warn"
+    plain = _rows(tmp_path / "b", sigma=False)
+    labels = [c.label for c in plain["register"].checks]
+    assert not any(label.startswith("σ") for label in labels)
+    assert "ambiguity margin" in labels
+
+
+def test_ambiguity_margin_and_fusion_overlap_bands(tmp_path: Path) -> None:
+    rows = _rows(tmp_path, rival_share=0.93, both=100)
+    assert _check(rows["register"], "ambiguity margin")[0] == "warn"  # 7 % behind the winner
+    assert _check(rows["fuse"], "voxels seen by both")[0] == "fail"  # 1 % of the voxels
+
+
+def test_thresholds_come_from_the_report_config(tmp_path: Path) -> None:
+    cfg = ReportConfig.model_validate(
+        {"type": "report", "quality": {"sfm_registered_share": {"pass_min": 0.5, "warn_min": 0.4}}}
+    )
+    rows = _rows(tmp_path, cfg.quality, images_given=20, images_registered=12)
+    assert rows["sfm"].status == "pass"
+    threshold = next(c.threshold for c in rows["sfm"].checks if c.label == "images registered")
+    assert threshold == "pass ≥ 50.0 %, warn ≥ 40.0 %"
+    with pytest.raises(ValidationError, match="warn_min"):
+        QualityThresholds.model_validate({"align_confidence": {"pass_min": 0.3, "warn_min": 0.5}})
+    with pytest.raises(ValidationError, match="extra"):
+        ReportOptions.model_validate({"quality": {"sfm_registerd_share": {}}})
+    # Every threshold is documented (the docstring becomes the config's help).
+    for name, f in QualityThresholds.model_fields.items():
+        assert f.description, name
