@@ -36,13 +36,16 @@ def _err(text: str) -> None:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from fusion.pipeline import execute, load_plan
+    from fusion.report import report_failed_run
 
     overrides = list(args.set or [])
     if args.max_memory is not None:
         overrides.append(f"executor.max_memory={args.max_memory}")
     plan = load_plan(args.config, overrides)
     run_dir = Path(args.out) if args.out else Path("runs") / plan.config.name
-    result = execute(plan, run_dir, force=args.force, progress=not args.quiet)
+    result = execute(
+        plan, run_dir, force=args.force, progress=not args.quiet, on_failure=report_failed_run
+    )
     for rec in result.records:
         log.info(
             "%-14s %-10s %-7s %8.2f s %8.0f MiB",

@@ -23,25 +23,24 @@ def with_failure(manifest: dict[str, Any], stage: str, error: BaseException) -> 
     }
 
 
-def report_failed_run(run_dir: Path, stage: str, error: BaseException) -> Path | None:
+def report_failed_run(run_dir: Path, stage: str, error: BaseException) -> None:
     """When the run's config has a report stage, write the failed run's report into that
-    stage's folder; returns the HTML path, or None.
+    stage's folder.
 
-    Writing the report must not hide the stage's error, so a failure to write it is logged
-    and None returned; an interrupt (not an Exception) writes nothing.
+    Writing the report must not hide the stage's error, so a failure to write it is logged,
+    not raised; an interrupt (not an Exception) writes nothing.
     """
     if not isinstance(error, Exception):
-        return None
+        return
     from fusion.report.make import report_run, report_stage_name
     from fusion.report.run import load_run, read_manifest
 
     try:
         manifest = with_failure(read_manifest(run_dir), stage, error)
         if report_stage_name(load_run(run_dir, manifest)) is None:
-            return None
+            return
         html_path, _ = report_run(run_dir, manifest=manifest)
     except Exception as err:  # the stage's error is the one to raise
         log.warning("could not write the report of the failed run %s: %s", run_dir, err)
-        return None
+        return
     log.info("wrote the failed run's report %s", html_path)
-    return html_path

@@ -149,7 +149,26 @@ def load_run(run_dir: Path, manifest: dict[str, Any] | None = None) -> RunView:
             stages.append(_failed(name, stype, failure, manifest))
         else:
             stages.append(StageView(name, stype, "not run"))
+        if rec is None:
+            stages[-1].inputs = _file_inputs(cfg or {}, manifest.get("config_file"), configured)
     return RunView(run_dir=run_dir, manifest=manifest, stages=stages)
+
+
+def _file_inputs(
+    cfg: dict[str, Any], config_file: str | None, configured: dict[str, Any]
+) -> dict[str, str]:
+    """The inputs a stage's config binds to existing files (relative paths from the config
+    file's folder), for a stage without a record."""
+    base = Path(config_file).parent if config_file else Path.cwd()
+    out = {}
+    for name, ref in (cfg.get("inputs") or {}).items():
+        if not isinstance(ref, str) or ref.split(".", 1)[0] in configured:
+            continue  # unbound, or another stage's artefact
+        path = Path(ref).expanduser()
+        path = path if path.is_absolute() else base / path
+        if path.exists():
+            out[name] = str(path)
+    return out
 
 
 def _failed(

@@ -310,3 +310,40 @@ def test_views_by_source_and_by_distance(report_html: Path) -> None:
         if "coloured by" in f.title:
             assert f.png[:8] == b"\x89PNG\r\n\x1a\n" and len(f.png) > 10_000
     assert isinstance(rep.picture, Figure) and rep.picture.id == "picture"
+
+
+def test_a_failed_run_gets_its_report_from_the_pipeline(tmp_path: Path) -> None:
+    """`fusion run` whose alignment is refused (exit 4) still writes the report: the fail row
+    quotes the error; `fusion report RUN_DIR` writes the same row after the fact."""
+    from fusion.io.las import writer_for_cloud
+    from fusion.report import report_failed_run
+    from fusion.types import Cloud
+
+    noise = Cloud(xyz=np.random.default_rng(0).uniform(0, 3, (3000, 3)))
+    with writer_for_cloud(tmp_path / "noise.las", noise) as w:
+        w.write(noise)
+    cfg = {
+        "name": "f",
+        "stages": {
+            "align": {"type": "align_axes", "inputs": {"lidar": "noise.las"}},
+            "report": {"type": "report"},
+        },
+    }
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    run = tmp_path / "run"
+    assert main(["run", str(tmp_path / "cfg.yaml"), "--out", str(run), "-q"]) == 4
+    html_path = run / "report" / "report.html"
+    by_pipeline = html_path.read_text()
+    row = re.search(r"<tr data-stage='align' data-status='fail'>.*?</tr>", by_pipeline, re.S)
+    assert row is not None and "found no wall surfaces" in row.group(0)
+    assert "f: failed at stage align (AlignmentFailed)" in by_pipeline
+    assert "noise.las: 3,000 points" in by_pipeline  # the summary lists the input
+    html_path.unlink()
+    assert main(["report", str(run), "-q"]) == 0
+    assert row.group(0) in html_path.read_text()
+    # The hook itself, as execute() calls it: a run without a report stage gets none.
+    cfg["stages"].pop("report")
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    with pytest.raises(Exception, match="no wall surfaces"):
+        execute(load_plan(tmp_path / "cfg.yaml"), tmp_path / "bare", on_failure=report_failed_run)
+    assert not (tmp_path / "bare" / "report").exists()
