@@ -32,6 +32,7 @@ font-size:.85em;text-transform:uppercase}
 .line{display:flex;gap:.4em;align-items:baseline}.dot{flex:none;width:.6em;height:.6em;
 border-radius:50%;display:inline-block}.dot.s-pass{background:#2da44e}
 .dot.s-warn{background:#d4a72c}.dot.s-fail{background:#cf222e}.dot.s-not-run{background:#aaa}
+.dot.s-info{background:#8aa4c8}
 .verdict{font-size:.95em;margin:0 0 .4em}figure{margin:.3em 0}figcaption{font-size:.8em;
 color:#555}.note{font-size:.85em;color:#444;margin:.1em 0 .6em}.print-only{display:none}
 details{margin-top:1.5em}details>summary{font-size:1.1em;font-weight:600;cursor:pointer}
@@ -99,9 +100,10 @@ def quality_table(rows: list[StageCheck]) -> str:
         "<th>figure</th><th>threshold</th></tr></thead><tbody>"
     ]
     for r in rows:
+        kind = f"<br><small>{_e(r.type)}</small>" if r.type != r.stage else ""
         out.append(
             f"<tr data-stage='{_e(r.stage)}' data-status='{_e(r.status)}'>"
-            f"<td>{_e(r.stage)}<br><small>{_e(r.type)}</small></td>"
+            f"<td>{_e(r.stage)}{kind}</td>"
             f"<td><span class='badge {_cls(r.status)}'>{_e(r.status)}</span></td>"
             f"<td>{_lines(r, 'label')}</td><td>{_lines(r, 'figure')}</td>"
             f"<td>{_lines(r, 'threshold')}</td></tr>"

@@ -16,7 +16,8 @@ from fusion.report import fmt
 from fusion.report.options import AtLeast, AtMost, QualityThresholds
 from fusion.report.run import RunView, StageView
 
-STATUS_ORDER = {"pass": 0, "warn": 1, "fail": 2}
+STATUS_ORDER = {"info": -1, "pass": 0, "warn": 1, "fail": 2}
+"""Worse statuses are larger; ``info`` marks a figure shown but not judged."""
 
 
 @dataclass(frozen=True)
@@ -116,13 +117,19 @@ def _sfm(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
 def _dense(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
     d = s.json("dense_summary") or s.metrics
     checks = [judged("dense points", _num(d, "points"), th.dense_points, fmt.count)]
+    label = "share of the object covered"
     covered = _num(d, "covered_share", "coverage", "object_coverage")
     if covered is not None:
-        checks.append(
-            judged("share of the object covered", covered, th.dense_covered_share, fmt.share)
-        )
-    else:
-        checks.append(Check("share of the object covered", "not measured", "–", "pass"))
+        checks.append(judged(label, covered, th.dense_covered_share, fmt.share))
+        return checks
+    fused = run.of_type("fuse")
+    per = _voxels(fused[-1]) if fused else None
+    if per is None:
+        checks.append(Check(label, "not measured (no fusion ran)", "–", "info"))
+        return checks
+    voxels, _, photo = per
+    figure = f"{_of(photo, voxels)} of the fused object's voxels have photo points"
+    checks.append(judged(label, photo / voxels, th.dense_covered_share, fmt.share, figure))
     return checks
 
 
@@ -133,7 +140,7 @@ def _align(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
     checks = [judged("axis confidence", _num(d, "confidence"), th.align_confidence, fmt.ratio)]
     if second is None and angle is None:
         checks.append(
-            Check("second peak", "none", band_words(th.align_second_peak, fmt.share), "pass")
+            Check("second peak", "none", band_words(th.align_second_peak, fmt.share), "info")
         )
     else:
         where = f" at {fmt.deg(angle, 2)}" if angle is not None else ""
@@ -160,7 +167,7 @@ def _register(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
             )
         )
     elif rmse is not None:
-        checks.append(Check("inlier RMSE", fmt.length_m(rmse), "–", "pass"))
+        checks.append(Check("inlier RMSE", fmt.length_m(rmse), "no resolution to judge by", "info"))
     checks.extend(sigma_checks(d, th))
     checks.append(_ambiguity(d, th))
     return checks
@@ -268,20 +275,25 @@ def _clip(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
     return checks or [completed("clipped", "written")]
 
 
-def _fuse(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
+def _voxels(s: StageView) -> tuple[float, float, float] | None:
+    """(voxels, with LiDAR points, with photo points) of a fuse stage's fuse.json."""
     d = s.json("fuse_report") or s.metrics
-    voxels = _num(d, "voxels")
     per = d.get("voxels_with") if isinstance(d.get("voxels_with"), dict) else {}
-    lidar, photo = _num(per, "lidar"), _num(per, "photo")
-    if voxels and lidar is not None and photo is not None:
-        both = max(lidar + photo - voxels, 0.0)  # every voxel has at least one source
-        figure = _of(both, voxels).replace(" (", " voxels (", 1)
-        return [
-            judged(
-                "voxels seen by both sources", both / voxels, th.fuse_both_share, fmt.share, figure
-            )
-        ]
-    return [Check("voxels seen by both sources", "not available", "–", "fail")]
+    voxels, lidar, photo = _num(d, "voxels"), _num(per, "lidar"), _num(per, "photo")
+    if not voxels or lidar is None or photo is None:
+        return None
+    return voxels, lidar, photo
+
+
+def _fuse(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
+    per = _voxels(s)
+    if per is None:
+        return [Check("voxels seen by both sources", "not available", "–", "fail")]
+    voxels, lidar, photo = per
+    both = max(lidar + photo - voxels, 0.0)  # every voxel has at least one source
+    figure = _of(both, voxels).replace(" (", " voxels (", 1)
+    band = th.fuse_both_share
+    return [judged("voxels seen by both sources", both / voxels, band, fmt.share, figure)]
 
 
 def _metrics(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
@@ -381,7 +393,8 @@ def quality_check(
                 if checker
                 else [completed(f"{s.type} stage", f"finished in {fmt.seconds(s.wall_s)}")]
             )
-        row.status = max((c.status for c in row.checks), key=lambda x: STATUS_ORDER.get(x, 0))
+        worst = max((c.status for c in row.checks), key=lambda x: STATUS_ORDER.get(x, 0))
+        row.status = "pass" if worst == "info" else worst
         rows.append(row)
     return rows
 

@@ -16,7 +16,8 @@ def scatter3d_html(
     import plotly.graph_objects as go
 
     centre = xyz.mean(axis=0) if len(xyz) else np.zeros(3)
-    p = xyz - centre
+    # float32 about the centre keeps 0.1 mm over kilometres and halves the embedded data.
+    p = (xyz - centre).astype(np.float32)
     if rgb is not None:
         colour: object = [f"rgb({r},{g},{b})" for r, g, b in rgb]
         marker = {"size": 1.5, "color": colour}

@@ -22,6 +22,7 @@ OFFSET = np.array([500_000.0, 5_400_000.0, 100.0])
 STAGES = {
     "scene": "synth",
     "sfm": "sfm",
+    "dense": "dense",
     "align": "align_axes",
     "register": "register",
     "clip": "clip",
@@ -62,6 +63,8 @@ def _figures(over: dict[str, Any]) -> dict[str, Any]:
         "verdict": "constrained",
         "rival_share": 0.62,
         "both": 4000,
+        "dense_points": 250_000,
+        "dense": True,
     }
     f.update(over)
     return f
@@ -93,6 +96,11 @@ def _artefacts(run: Path, f: dict[str, Any]) -> dict[str, dict[str, Any]]:
     out["sfm"] = {
         "artefacts": {"sfm_summary": put("sfm", "sfm/sfm_summary.json", sfm)},
         "metrics": sfm,
+    }
+    dense = {"path": "cpu", "images": 24, "points": f["dense_points"], "time_s": 30.0}
+    out["dense"] = {
+        "artefacts": {"dense_summary": put("dense", "dense_summary.json", dense)},
+        "metrics": {},
     }
     yaw = {
         "yaw_deg": 23.0,
@@ -234,11 +242,13 @@ def make_run(root: Path, *, fail: tuple[str, str, str] | None = None, **figures:
     (later stages did not run), as the pipeline records it."""
     run = root / "run"
     run.mkdir(parents=True)
-    written = _artefacts(run, _figures(figures))
+    f = _figures(figures)
+    written = _artefacts(run, f)
+    stages = {n: t for n, t in STAGES.items() if f["dense"] or n != "dense"}
     config = {
         "name": "demo",
         "seed": 0,
-        "stages": {n: {"type": t, "inputs": {}} for n, t in STAGES.items()},
+        "stages": {n: {"type": t, "inputs": {}} for n, t in stages.items()},
     }
     config["stages"]["report"]["inputs"] = {"cloud": "fuse.fused"}
     manifest: dict[str, Any] = {
@@ -248,7 +258,7 @@ def make_run(root: Path, *, fail: tuple[str, str, str] | None = None, **figures:
         "stages": [],
         "fusion_version": "0.1.0",
     }
-    for i, (name, stype) in enumerate(STAGES.items()):
+    for i, (name, stype) in enumerate(stages.items()):
         if fail and name == fail[0]:
             manifest.update(status="failed", error=f"{fail[1]}: {fail[2]}")
             manifest["failed_stage"] = name

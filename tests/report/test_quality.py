@@ -29,8 +29,8 @@ def _check(row: StageCheck, label: str) -> tuple[str, str]:
 
 def test_a_good_run_passes_every_stage_with_its_figures(tmp_path: Path) -> None:
     rows = _rows(tmp_path)
-    assert list(rows) == ["scene", "sfm", "align", "register", "clip", "fuse", "metrics"]
-    assert {r.status for r in rows.values()} == {"pass"}
+    assert list(rows) == ["scene", "sfm", "dense", "align", "register", "clip", "fuse", "metrics"]
+    assert {r.status for r in rows.values() if r.stage != "dense"} == {"pass"}
     assert _check(rows["sfm"], "images registered") == ("pass", "24 of 24 (100.0 %)")
     assert _check(rows["align"], "axis confidence")[1] == "0.930"
     assert _check(rows["register"], "inlier RMSE")[1].startswith("4.00 mm (0.40 ×")
@@ -96,3 +96,14 @@ def test_thresholds_come_from_the_report_config(tmp_path: Path) -> None:
     # Every threshold is documented (the docstring becomes the config's help).
     for name, f in QualityThresholds.model_fields.items():
         assert f.description, name
+
+
+def test_dense_row_judges_points_and_the_share_of_the_object_covered(tmp_path: Path) -> None:
+    rows = _rows(tmp_path / "a")  # photo points in 6,000 of the 10,000 fused voxels
+    assert _check(rows["dense"], "dense points") == ("pass", "250,000")
+    status, figure = _check(rows["dense"], "share of the object covered")
+    assert status == "warn" and figure.startswith("6,000 of 10,000 (60.0 %)")
+    few = _rows(tmp_path / "b", dense_points=5_000, both=7_000)
+    assert _check(few["dense"], "dense points")[0] == "fail"
+    assert _check(few["dense"], "share of the object covered")[0] == "pass"
+    assert "dense" not in _rows(tmp_path / "c", dense=False)
