@@ -70,7 +70,7 @@ def transforms_table(run: RunView, origin: np.ndarray | None) -> Table | None:
         for tname, d in s.transforms.items():
             _, words, frames = _transform_words(f"{s.name}.{tname}")
             T = Sim3.from_dict(d)
-            who = "the truth" if s.type == "synth" else f"stage {s.name}"
+            who = "the truth, in the scene's frame" if s.type == "synth" else f"stage {s.name}"
             # A synthetic scene's truth is in the scene's own (local) frame already.
             t = T.t if s.type == "synth" else local_translation(T, frames, origin)
             rows.append(

@@ -143,6 +143,7 @@ def test_demo_like_report_has_no_raw_keys_above_the_details(demo_like: Path) -> 
 
 def test_demo_like_report_sections_and_print_stylesheet(demo_like: Path) -> None:
     text = demo_like.read_text()
+    assert demo_like.stat().st_size <= 10_000_000
     assert "WGS 84 / UTM zone 32N (EPSG:32632)" in text
     assert "fused.las: 20,000 points" in text
     assert "(500,000.00, 5,400,000.00, 100.00) m" in text  # the offset, stated once
