@@ -41,8 +41,9 @@ class ExecutorConfig(StrictModel):
 
     type: Literal["local", "dask"] = "local"
     """`local`: worker processes on this machine; `dask`: tasks on a Dask cluster."""
-    workers: int = Field(default=2, gt=0)
-    """Number of local worker processes (ignored by `dask`)."""
+    workers: int = Field(default=2, ge=0)
+    """Number of local worker processes (ignored by `dask`); 0 runs the chunks in this
+    process, one after the other."""
     max_in_flight: int = Field(default=4, gt=0)
     """At most this many chunks are queued or running at once (bounds memory)."""
     address: str | None = None

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
-import os
 import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -274,7 +273,6 @@ def make_executor(config: ExecutorConfig) -> LocalExecutor | DaskExecutor:
     """Build the executor a config section asks for."""
     if config.type == "dask":
         return DaskExecutor(config.address, config.workers, config.max_in_flight, config.retries)
-    workers = config.workers if config.workers > 0 else (os.cpu_count() or 1)
     return LocalExecutor(
-        workers, config.max_in_flight, config.retries, start_method=config.start_method
+        config.workers, config.max_in_flight, config.retries, start_method=config.start_method
     )

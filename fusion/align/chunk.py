@@ -14,23 +14,52 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ConfigDict, Field, field_validator
 
 from fusion.align.cells import CellMoments, cell_moments
+from fusion.config import StrictModel
 from fusion.io.las import read_xyz_range
 
 
-@dataclass(frozen=True)
-class YawParams:
-    """Parameters of the yaw analysis (documented in :class:`fusion.align.stage.AlignConfig`)."""
+class YawParams(StrictModel):
+    """Parameters of the yaw analysis (the `align_axes` stage's config extends this model)."""
 
-    voxel_size_m: float = 0.02
-    cell_voxels: int = 32
-    min_cell_points: int = 12
-    max_flatness: float = 0.05
-    wall_max_tilt_deg: float = 10.0
-    floor_max_tilt_deg: float = 10.0
-    bin_deg: float = 0.01
-    sample_step: int = 1
+    model_config = ConfigDict(frozen=True)
+
+    voxel_size_m: float = Field(default=0.02, gt=0)
+    """Voxel edge of the density normalisation, m: a planar cell's weight is its number of
+    occupied voxels, so densely scanned areas near a station do not dominate."""
+    cell_voxels: int = Field(default=32, gt=0)
+    """Edge of the grid cells whose points define one plane normal, in voxels (a power of two;
+    32 × 2 cm = 64 cm). Normals come from PCA of all points inside each cell's inscribed
+    sphere (grid neighbourhoods: one sort per chunk, no KD-tree)."""
+    min_cell_points: int = Field(default=12, gt=2)
+    """Cells with fewer points are not used."""
+    max_flatness: float = Field(default=0.05, gt=0, lt=1)
+    """A cell is planar when λ_min / λ_mid of its covariance is below this."""
+    wall_max_tilt_deg: float = Field(default=10.0, gt=0, lt=90)
+    """Planar cells whose normal is within this of horizontal count as walls."""
+    bin_deg: float = Field(default=0.01, gt=0, le=1)
+    """Histogram bin width, degrees (must divide 90)."""
+    floor_max_tilt_deg: float = Field(default=10.0, gt=0, lt=90)
+    """Planar cells whose normal is within this of vertical count as floor or ceiling."""
+    sample_step: int = Field(default=1, gt=0)
+    """Analyse every n-th point only (a faster, approximate mode; 1 = every point)."""
+
+    @field_validator("bin_deg")
+    @classmethod
+    def _divides_90(cls, v: float) -> float:
+        n = round(90.0 / v)
+        if abs(n * v - 90.0) > 1e-9:
+            raise ValueError(f"bin_deg must divide 90, got {v}")
+        return v
+
+    @field_validator("cell_voxels")
+    @classmethod
+    def _power_of_two(cls, v: int) -> int:
+        if v & (v - 1):
+            raise ValueError(f"cell_voxels must be a power of two, got {v}")
+        return v
 
 
 @dataclass(frozen=True)

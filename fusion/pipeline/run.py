@@ -128,6 +128,11 @@ def _bound_inputs(
         if binding.stage is not None:
             producer = done[binding.stage]
             artefact = binding.artefact or ""
+            if artefact not in producer.artefacts:
+                raise StageFailed(
+                    f"stage {planned.name}: input {input_name} is {binding.describe()}, which "
+                    f"stage {binding.stage} did not produce in this run"
+                )
             inputs[input_name] = run_dir / binding.stage / producer.artefacts[artefact]
             input_hashes[input_name] = producer.artefact_hashes[artefact]
         else:
@@ -195,7 +200,8 @@ def _make_record(
     out_dir: Path,
     inputs: Mapping[str, Path],
 ) -> StageRecord:
-    missing = [o for o in planned.cls.outputs if o not in result.artefacts]
+    optional = planned.cls.optional_outputs
+    missing = [o for o in planned.cls.outputs if o not in result.artefacts and o not in optional]
     if missing:
         raise StageFailed(f"stage {planned.name}: did not produce {', '.join(missing)}")
     rel: dict[str, str] = {}

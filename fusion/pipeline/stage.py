@@ -59,7 +59,10 @@ class Stage(ABC):
     inputs: ClassVar[Mapping[str, bool]] = {}
     """Input name → required."""
     outputs: ClassVar[Sequence[str]] = ()
-    """Names of the artefacts the stage always produces."""
+    """Names of the artefacts the stage produces (every one, but for ``optional_outputs``)."""
+    optional_outputs: ClassVar[Sequence[str]] = ()
+    """Outputs a run may leave out (e.g. with an optional input unbound); a stage bound to
+    one that is missing fails with a message naming it."""
     summary: ClassVar[str] = ""
     """One line for `fusion stages`."""
 

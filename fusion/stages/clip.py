@@ -10,10 +10,17 @@ from typing import Any, ClassVar, Literal
 from pydantic import Field
 
 from fusion.atomic import write_json_atomic
+from fusion.clip import ClipInputs, build_region, clip_file, las_bounds, load_cameras
+from fusion.clip.frames import load_transform
 from fusion.clip.regions import CameraHullConfig, CameraPlaneConfig, ConvexHullConfig
+from fusion.clip.run import check_overlap, read_whole
 from fusion.config import ExecutorConfig, StageConfig
+from fusion.errors import InputError
+from fusion.io import write_cloud
 from fusion.memory import MemoryPlan, executor_for, plan_memory, whole_cloud_bytes
+from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
+from fusion.types import Cloud
 
 ClipMethod = ConvexHullConfig | CameraHullConfig | CameraPlaneConfig
 
@@ -45,11 +52,12 @@ class ClipStage(Stage):
     Config = ClipConfig
     inputs: ClassVar[dict[str, bool]] = {
         "cloud": True,
-        "reference": True,
+        "reference": False,
         "cameras": False,
         "registration": False,
     }
     outputs = ("clipped", "reference_clipped", "clip_report")
+    optional_outputs = ("reference_clipped",)
     summary = "crop the cloud and the reference to the object (convex hull, camera hull/planes)"
 
     def memory_plan(
@@ -58,53 +66,32 @@ class ClipStage(Stage):
         """Chunks of the cloud (~400 B a point: the decoded chunk, its mask, the kept copy) and
         the reference held whole (~100 B a point)."""
         assert isinstance(config, ClipConfig)
+        ref = inputs.get("reference")
         return plan_memory(
             self.type_name,
             budget=executor.max_memory,
             chunk_points=config.chunk_points,
             max_in_flight=executor.max_in_flight,
             bytes_per_point=400,
-            held_bytes=whole_cloud_bytes(Path(inputs["reference"])),
+            held_bytes=0 if ref is None else whole_cloud_bytes(Path(ref)),
         )
 
     def run(self, ctx: StageContext) -> StageResult:
-        """Build the region, clip both clouds, write clip.json with kept/removed counts."""
-        from fusion.clip import ClipInputs, build_region, clip_file, las_bounds, load_cameras
-        from fusion.clip.frames import load_transform
-        from fusion.clip.run import check_overlap, read_whole
-        from fusion.errors import InputError
-        from fusion.io import write_cloud
-        from fusion.parallel import make_executor
-
+        """Build the region, clip the cloud (and the reference, when given), write clip.json
+        with kept/removed counts."""
         cfg = ctx.config
         assert isinstance(cfg, ClipConfig)
-        cloud_path, ref_path = ctx.inputs["cloud"], ctx.inputs["reference"]
+        cloud_path = ctx.inputs["cloud"]
         memory = self.memory_plan(cfg, ctx.inputs, ctx.executor)
         registration = ctx.inputs.get("registration")
-        reference = read_whole(ref_path)
-        if cfg.map_reference:
-            if registration is None:
-                raise InputError(
-                    ref_path,
-                    "map_reference needs a registration input",
-                    expected="inputs.registration",
-                )
-            reference = reference.transformed(load_transform(registration))
-        bounds = las_bounds(cloud_path)
-        check_overlap(
-            bounds,
-            (reference.xyz.min(axis=0), reference.xyz.max(axis=0)),
-            str(cloud_path),
-            str(ref_path),
-            slack=0.0,
-        )
+        reference = _reference(cfg, ctx.inputs)
         cams = None
         if "cameras" in ctx.inputs:
             cams = load_cameras(ctx.inputs["cameras"], registration)
         inputs = ClipInputs(
-            reference=reference.xyz,
+            reference=None if reference is None else reference.xyz,
             cameras=cams.views if cams else None,
-            reference_name=str(ref_path),
+            reference_name=str(ctx.inputs.get("reference")) if reference is not None else None,
             cameras_name=str(ctx.inputs.get("cameras")) if cams else None,
         )
         region = build_region(cfg.method, inputs)
@@ -114,35 +101,59 @@ class ClipStage(Stage):
             counts = clip_file(
                 cloud_path, clipped, region, executor=ex, chunk_points=memory.chunk_points
             )
-        ref_mask = region.contains(reference.xyz)
-        inliers = inputs.diagnostics.get("reference_inliers")
-        if inliers is not None:
-            ref_mask &= inliers
-        ref_out = ctx.out_dir / "reference_clipped.ply"
-        write_cloud(ref_out, reference.select(ref_mask))
         report: dict[str, Any] = {
             "method": cfg.method.model_dump(mode="json"),
             "region": region.describe(),
             "cloud": counts.to_dict(),
-            "reference": {
-                "file": str(ref_path),
-                "points": len(reference),
-                "kept": int(ref_mask.sum()),
-                "removed": int(len(reference) - ref_mask.sum()),
-            },
         }
-        out = write_json_atomic(ctx.out_dir / "clip.json", report)
-        return StageResult(
-            artefacts={"clipped": clipped, "reference_clipped": ref_out, "clip_report": out},
-            metrics={
-                "method": cfg.method.type,
-                "cloud_kept": counts.kept,
-                "cloud_removed": counts.removed,
-                "reference_kept": report["reference"]["kept"],
-                "reference_removed": report["reference"]["removed"],
-                "memory": memory.to_dict(),
-            },
-        )
+        artefacts = {"clipped": clipped}
+        metrics: dict[str, Any] = {
+            "method": cfg.method.type,
+            "cloud_kept": counts.kept,
+            "cloud_removed": counts.removed,
+        }
+        if reference is not None:
+            mask = region.contains(reference.xyz)
+            inliers = inputs.diagnostics.get("reference_inliers")
+            if inliers is not None:
+                mask &= inliers
+            artefacts["reference_clipped"] = ctx.out_dir / "reference_clipped.ply"
+            write_cloud(artefacts["reference_clipped"], reference.select(mask))
+            kept = int(mask.sum())
+            report["reference"] = {
+                "file": str(ctx.inputs["reference"]),
+                "points": len(reference),
+                "kept": kept,
+                "removed": len(reference) - kept,
+            }
+            metrics.update(reference_kept=kept, reference_removed=len(reference) - kept)
+        artefacts["clip_report"] = write_json_atomic(ctx.out_dir / "clip.json", report)
+        metrics["memory"] = memory.to_dict()
+        return StageResult(artefacts=artefacts, metrics=metrics)
+
+
+def _reference(cfg: ClipConfig, inputs: Mapping[str, Path]) -> Cloud | None:
+    """The reference cloud in the cloud's frame (mapped when `map_reference`), checked to
+    overlap the cloud; None without a reference input."""
+    ref_path = inputs.get("reference")
+    if ref_path is None:
+        return None
+    reference = read_whole(ref_path)
+    if cfg.map_reference:
+        registration = inputs.get("registration")
+        if registration is None:
+            raise InputError(
+                ref_path, "map_reference needs a registration input", expected="inputs.registration"
+            )
+        reference = reference.transformed(load_transform(registration))
+    check_overlap(
+        las_bounds(inputs["cloud"]),
+        (reference.xyz.min(axis=0), reference.xyz.max(axis=0)),
+        str(inputs["cloud"]),
+        str(ref_path),
+        slack=0.0,
+    )
+    return reference
 
 
 def _same_format(path: Path) -> str:

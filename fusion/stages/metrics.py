@@ -31,6 +31,18 @@ class MetricsConfig(StageConfig):
     """With a truth file and an `object_id` attribute: measure each object's oriented
     bounding box and compare it with the true sizes."""
 
+    def options(self, seed: int, workers: int) -> MetricsOptions:
+        """The options of :func:`~fusion.metrics.evaluate.evaluate` this config asks for."""
+        return MetricsOptions(
+            k=self.k,
+            feature_k=self.feature_k,
+            max_points=self.max_points,
+            tau_m=self.tau_m,
+            object_sizes=self.object_sizes,
+            seed=seed,
+            workers=workers,
+        )
+
 
 @register_stage
 class MetricsStage(Stage):
@@ -52,18 +64,9 @@ class MetricsStage(Stage):
         """Compute every metric the inputs allow and write metrics.json."""
         cfg = ctx.config
         assert isinstance(cfg, MetricsConfig)
-        options = MetricsOptions(
-            k=cfg.k,
-            feature_k=cfg.feature_k,
-            max_points=cfg.max_points,
-            tau_m=cfg.tau_m,
-            object_sizes=cfg.object_sizes,
-            seed=ctx.seed,
-            workers=ctx.executor.workers,
-        )
         result = evaluate(
             ctx.inputs["cloud"],
-            options,
+            cfg.options(ctx.seed, ctx.executor.workers),
             reference=ctx.inputs.get("reference"),
             truth=ctx.inputs.get("truth"),
             registration=ctx.inputs.get("registration"),
