@@ -101,6 +101,20 @@ def plan_memory(
     )
 
 
+def plan_for(
+    stage: str, executor: ExecutorConfig, chunk_points: int, bytes_per_point: int, held: int = 0
+) -> MemoryPlan:
+    """:func:`plan_memory` under ``executor``'s budget and tasks in flight."""
+    return plan_memory(
+        stage,
+        budget=executor.max_memory,
+        chunk_points=chunk_points,
+        max_in_flight=executor.max_in_flight,
+        bytes_per_point=bytes_per_point,
+        held_bytes=held,
+    )
+
+
 def check_floor(stage: str, budget: int) -> None:
     """Refuse a budget below what any chunked stage needs whatever its input (one task in
     flight on the smallest chunks at the smallest bytes a point, nothing held whole): checked

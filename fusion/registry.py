@@ -129,3 +129,11 @@ class Registry(Mapping[str, T], Generic[T]):
     def __contains__(self, name: object) -> bool:
         self._load()
         return name in self._entries
+
+
+class ConfigRegistry(Registry[ConfigEntry[C, F]]):
+    """A registry of entries selected by a config section's ``type``."""
+
+    def add(self, name: str, config: type[C], factory: F, summary: str = "") -> None:
+        """Register ``config`` and ``factory`` as type ``name`` (replacing an earlier one)."""
+        self.register(name, ConfigEntry(name, config, factory, summary))

@@ -17,7 +17,7 @@ from pydantic import ValidationError
 
 from fusion.config import StrictModel, validation_to_config_error
 from fusion.errors import ConfigError
-from fusion.registry import ConfigEntry, Registry
+from fusion.registry import ConfigEntry, ConfigRegistry
 from fusion.types import F64, CameraView
 
 
@@ -65,19 +65,18 @@ ClipperEntry = ConfigEntry[ClipperConfig, Factory]
 """One registry entry: its config model, its factory and a one-line summary."""
 
 
-CLIPPERS: Registry[ClipperEntry] = Registry("clipper", group="fusion.clippers")
+CLIPPERS: ConfigRegistry[ClipperConfig, Factory] = ConfigRegistry(
+    "clipper", group="fusion.clippers"
+)
 """Registered clipper types by name; the built-ins register on importing :mod:`fusion.clip`,
 plug-ins through the entry-point group ``fusion.clippers``."""
 
 
-def register_clipper(
-    name: str, config: type[ClipperConfig], factory: Factory, summary: str = ""
-) -> None:
-    """Add a clipper type to the registry (a later registration replaces an earlier one)."""
-    CLIPPERS.register(name, ClipperEntry(name, config, factory, summary))
+register_clipper = CLIPPERS.add
+"""Add a clipper type: ``register_clipper(name, config_model, factory, summary)``."""
 
 
-def registry() -> Registry[ClipperEntry]:
+def registry() -> ConfigRegistry[ClipperConfig, Factory]:
     """The registry with the built-in types and entry-point plug-ins loaded."""
     return CLIPPERS
 

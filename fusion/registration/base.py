@@ -19,7 +19,7 @@ from pydantic import ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from fusion.config import StrictModel, suggest, validation_to_config_error
-from fusion.registry import ConfigEntry, Registry
+from fusion.registry import ConfigEntry, ConfigRegistry
 from fusion.types import F64, RegistrationResult, Sim3
 
 
@@ -61,19 +61,18 @@ RegistratorEntry = ConfigEntry[RegistratorConfig, Factory]
 """One registry entry: its config model, its factory and a one-line summary."""
 
 
-REGISTRATORS: Registry[RegistratorEntry] = Registry("registrator", group="fusion.registrators")
+REGISTRATORS: ConfigRegistry[RegistratorConfig, Factory] = ConfigRegistry(
+    "registrator", group="fusion.registrators"
+)
 """Registered registrator types by name; the built-ins register on importing
 :mod:`fusion.registration`, plug-ins through the entry-point group ``fusion.registrators``."""
 
 
-def register_registrator(
-    name: str, config: type[RegistratorConfig], factory: Factory, summary: str = ""
-) -> None:
-    """Add a registrator type to the registry (a later registration replaces an earlier one)."""
-    REGISTRATORS.register(name, RegistratorEntry(name, config, factory, summary))
+register_registrator = REGISTRATORS.add
+"""Add a registrator type: ``register_registrator(name, config_model, factory, summary)``."""
 
 
-def registry() -> Registry[RegistratorEntry]:
+def registry() -> ConfigRegistry[RegistratorConfig, Factory]:
     """The registry with the built-in types and the entry-point plug-ins loaded."""
     return REGISTRATORS
 

@@ -11,7 +11,7 @@ from pydantic import ConfigDict, Field
 
 from fusion.align import YawParams, align_axes
 from fusion.config import ExecutorConfig, StageConfig
-from fusion.memory import MemoryPlan, executor_for, plan_memory
+from fusion.memory import MemoryPlan, executor_for, plan_for
 from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
@@ -58,13 +58,7 @@ class AlignAxesStage(Stage):
         """Chunks of the scan (~100 B a point: records, keys, moments); the yaw histogram and
         per-cell results it holds are small."""
         assert isinstance(config, AlignAxesConfig)
-        return plan_memory(
-            self.type_name,
-            budget=executor.max_memory,
-            chunk_points=config.chunk_points,
-            max_in_flight=executor.max_in_flight,
-            bytes_per_point=100,
-        )
+        return plan_for(self.type_name, executor, config.chunk_points, 100)
 
     def run(self, ctx: StageContext) -> StageResult:
         """Analyse, check the confidence, write the rotated cloud and yaw.json / the plot."""

@@ -17,7 +17,7 @@ from fusion.clip.run import check_overlap, read_whole
 from fusion.config import ExecutorConfig, StageConfig
 from fusion.errors import InputError
 from fusion.io import write_cloud
-from fusion.memory import MemoryPlan, executor_for, plan_memory, whole_cloud_bytes
+from fusion.memory import MemoryPlan, executor_for, plan_for, whole_cloud_bytes
 from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 from fusion.types import Cloud
@@ -67,13 +67,12 @@ class ClipStage(Stage):
         the reference held whole (~100 B a point)."""
         assert isinstance(config, ClipConfig)
         ref = inputs.get("reference")
-        return plan_memory(
+        return plan_for(
             self.type_name,
-            budget=executor.max_memory,
-            chunk_points=config.chunk_points,
-            max_in_flight=executor.max_in_flight,
-            bytes_per_point=400,
-            held_bytes=0 if ref is None else whole_cloud_bytes(Path(ref)),
+            executor,
+            config.chunk_points,
+            400,
+            0 if ref is None else whole_cloud_bytes(Path(ref)),
         )
 
     def run(self, ctx: StageContext) -> StageResult:

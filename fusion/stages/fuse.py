@@ -11,7 +11,7 @@ from pydantic import Field
 
 from fusion.atomic import write_json_atomic
 from fusion.config import ExecutorConfig, StageConfig, StrictModel
-from fusion.memory import MemoryPlan, cloud_points, executor_for, plan_memory
+from fusion.memory import MemoryPlan, cloud_points, executor_for, plan_for
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
 
@@ -103,14 +103,7 @@ class FuseStage(Stage):
         merged voxel table held whole (~200 B a voxel; at most one voxel per input point)."""
         assert isinstance(config, FuseConfig)
         points = sum(cloud_points(Path(inputs[k])) for k in ("lidar", "photo"))
-        return plan_memory(
-            self.type_name,
-            budget=executor.max_memory,
-            chunk_points=config.chunk_points,
-            max_in_flight=executor.max_in_flight,
-            bytes_per_point=200,
-            held_bytes=points * 200,
-        )
+        return plan_for(self.type_name, executor, config.chunk_points, 200, points * 200)
 
     def run(self, ctx: StageContext) -> StageResult:
         """Fuse, colour, write fused.<fmt> and fuse.json."""
