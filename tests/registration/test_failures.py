@@ -135,7 +135,7 @@ def test_a_symmetric_object_is_refused_as_ambiguous() -> None:
 
 
 def test_structure_weights_are_zero_on_planes_and_high_on_scatter() -> None:
-    from fusion.registration.run import structure_weights
+    from fusion.registration.challenge import structure_weights
 
     rng = np.random.default_rng(6)
     w = structure_weights(np.vstack([_plane(rng, 2000), rng.normal(size=(500, 3)) + 5.0]))

@@ -44,7 +44,9 @@ def test_every_builtin_is_registered() -> None:
 def _start(name: str):  # type: ignore[no-untyped-def]
     from fusion.types import Sim3
 
-    if name in COARSE or name in LEARNED_COARSE:
+    if name in COARSE:  # no hint: the wide scale search
+        return None
+    if name in LEARNED_COARSE:
         return Sim3.identity()
     opts = OPTIONS.get(name, {})
     with_scale = opts.get("with_scale") or opts.get("refine", {}).get("with_scale")

@@ -18,7 +18,6 @@ large clouds:
 from __future__ import annotations
 
 import logging
-import time
 from typing import Literal
 
 import numpy as np
@@ -26,14 +25,15 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from fusion.optional import optional_import
-from fusion.registration.base import RegistratorConfig, register_registrator
-from fusion.registration.preprocess import fitness_rmse, subsample
-from fusion.types import F64, RegistrationResult, Sim3
+from fusion.registration.base import register_registrator
+from fusion.registration.preprocess import subsample
+from fusion.registration.template import BaseRegistrator, Estimate, FineConfig, Job
+from fusion.types import Sim3
 
 log = logging.getLogger(__name__)
 
 
-class CpdConfig(RegistratorConfig):
+class CpdConfig(FineConfig):
     """Fast rigid CPD with scale (float32, chunked E-step, bounded memory)."""
 
     type: Literal["cpd"] = "cpd"
@@ -56,11 +56,9 @@ class CpdConfig(RegistratorConfig):
     """Switch to the truncated E-step once the knn-th neighbour is beyond this many σ."""
     chunk_elements: int = Field(default=4_000_000, gt=0)
     """Posterior entries per E-step chunk (4M float32 ≈ 16 MB per temporary)."""
-    inlier_distance: float = Field(default=2.0, gt=0)
-    """Distance for the reported fitness and RMSE, in resolutions."""
 
 
-class ProbregCpdConfig(RegistratorConfig):
+class ProbregCpdConfig(FineConfig):
     """probreg's rigid CPD with scale (reference implementation; M × N memory)."""
 
     type: Literal["cpd_probreg"] = "cpd_probreg"
@@ -73,8 +71,6 @@ class ProbregCpdConfig(RegistratorConfig):
     """probreg's convergence tolerance."""
     max_points: int = Field(default=5000, gt=10)
     """Random subset per cloud (probreg's memory grows with M × N)."""
-    inlier_distance: float = Field(default=2.0, gt=0)
-    """Distance for the reported fitness and RMSE, in resolutions."""
 
 
 def _initial_sigma2(X: np.ndarray, Y: np.ndarray) -> float:
@@ -176,28 +172,17 @@ def _knn_reach(X: np.ndarray, Y: np.ndarray, k: int, sample: int = 2000) -> floa
     return min(float(np.median(d[:, -1])), own)
 
 
-class FastCpd:
+class FastCpd(BaseRegistrator[CpdConfig]):
     """Rigid CPD with scale; memory O(chunk + (M + N) · knn)."""
 
-    def __init__(self, cfg: CpdConfig) -> None:
-        self.cfg = cfg
-
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
+    def solve(self, job: Job) -> Estimate:
         """Fit the source (centroids) to the target (data); (N, 3) / (M, 3), target units."""
-        t0 = time.perf_counter()
+        source, target, resolution, seed = job.source, job.target, job.resolution, job.seed
         cfg = self.cfg
         # Work in a frame centred on the target for float32 precision.
         c = target.mean(axis=0)
         X = target - c
-        Y = T_target_source_init.apply(source) - c
+        Y = job.start.apply(source) - c
         Xs = subsample(X, cfg.dense_points, seed)
         Ys = subsample(Y, cfg.dense_points, seed + 1)
         T = Sim3.identity()
@@ -237,55 +222,47 @@ class FastCpd:
                 converged = True
                 break
         centre = Sim3(1.0, np.eye(3), c)
-        T_full = centre @ T @ centre.inverse() @ T_target_source_init
-        fitness, rmse = fitness_rmse(
-            T_full.apply(source), cKDTree(target), cfg.inlier_distance * resolution
-        )
-        return RegistrationResult(
-            T_full,
-            converged,
-            it,
-            fitness,
-            rmse,
-            time.perf_counter() - t0,
-            diagnostics={"sigma": float(np.sqrt(sigma2)), "truncated_iterations": sparse_iters},
-        )
+        T_full = centre @ T @ centre.inverse() @ job.start
+        diagnostics = {"sigma": float(np.sqrt(sigma2)), "truncated_iterations": sparse_iters}
+        return Estimate(T_full, converged, it, diagnostics)
 
 
-class ProbregCpd:
+class ProbregCpd(BaseRegistrator[ProbregCpdConfig]):
     """probreg's rigid CPD with scale on random subsets (the reference)."""
 
-    def __init__(self, cfg: ProbregCpdConfig) -> None:
-        self.cfg = cfg
-
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
-        """Fit the (subsampled) source to the (subsampled) target with probreg."""
+    def solve(self, job: Job) -> Estimate:
+        """Fit the (subsampled) source to the (subsampled) target with probreg. It has
+        converged when probreg stopped on its tolerance before the iteration limit (its
+        per-iteration callback counts the iterations) with a finite, positive scale."""
         cpd = optional_import("probreg.cpd", "registration", "the cpd_probreg registrator")
-        t0 = time.perf_counter()
         cfg = self.cfg
-        c = target.mean(axis=0)
-        Y = subsample(T_target_source_init.apply(source) - c, cfg.max_points, seed)
-        X = subsample(target - c, cfg.max_points, seed + 1)
+        c = job.target.mean(axis=0)
+        Y = subsample(job.start.apply(job.source) - c, cfg.max_points, job.seed)
+        X = subsample(job.target - c, cfg.max_points, job.seed + 1)
+        iterations: list[int] = []
         res = cpd.registration_cpd(
-            Y, X, "rigid", w=cfg.w, maxiter=cfg.max_iterations, tol=cfg.tolerance, update_scale=True
+            Y,
+            X,
+            "rigid",
+            w=cfg.w,
+            maxiter=cfg.max_iterations,
+            tol=cfg.tolerance,
+            update_scale=True,
+            callbacks=[lambda _tf: iterations.append(1)],
         )
         tf = res.transformation
-        T = Sim3(float(tf.scale), np.asarray(tf.rot), np.asarray(tf.t))
+        scale = float(tf.scale)
+        finite = bool(np.isfinite(scale) and scale > 0 and np.isfinite(float(res.sigma2)))
+        if not finite:  # nothing usable: the start, not converged
+            return Estimate(job.start, False, len(iterations), {"sigma2": float(res.sigma2)})
+        T = Sim3(scale, np.asarray(tf.rot), np.asarray(tf.t))
         centre = Sim3(1.0, np.eye(3), c)
-        T_full = centre @ T @ centre.inverse() @ T_target_source_init
-        fitness, rmse = fitness_rmse(
-            T_full.apply(source), cKDTree(target), cfg.inlier_distance * resolution
-        )
-        return RegistrationResult(
-            T_full, True, cfg.max_iterations, fitness, rmse, time.perf_counter() - t0
+        converged = len(iterations) < cfg.max_iterations
+        return Estimate(
+            centre @ T @ centre.inverse() @ job.start,
+            converged,
+            len(iterations),
+            {"sigma2": float(res.sigma2)},
         )
 
 

@@ -3,21 +3,19 @@ kept from the initial transform). Distances are multiples of the caller's ``reso
 
 from __future__ import annotations
 
-import time
 from typing import Literal
 
 import numpy as np
 from pydantic import Field
-from scipy.spatial import cKDTree
 
 from fusion.optional import optional_import
-from fusion.registration.base import RegistratorConfig, register_registrator
+from fusion.registration.base import register_registrator
 from fusion.registration.classical.icp import _kernel, refine_open3d
-from fusion.registration.preprocess import fitness_rmse
-from fusion.types import F64, RegistrationResult, Sim3
+from fusion.registration.template import BaseRegistrator, Estimate, FineConfig, Job
+from fusion.types import Sim3
 
 
-class GicpConfig(RegistratorConfig):
+class GicpConfig(FineConfig):
     """Generalized ICP (plane-to-plane) by Open3D, with a robust kernel."""
 
     type: Literal["gicp"] = "gicp"
@@ -30,11 +28,9 @@ class GicpConfig(RegistratorConfig):
     """Robust kernel on the residuals."""
     kernel_scale: float = Field(default=1.0, gt=0)
     """Kernel width, in resolutions."""
-    inlier_distance: float = Field(default=2.0, gt=0)
-    """Distance for the reported fitness and RMSE, in resolutions."""
 
 
-class SmallGicpConfig(RegistratorConfig):
+class SmallGicpConfig(FineConfig):
     """Generalized ICP by small_gicp (fast, multi-threaded)."""
 
     type: Literal["small_gicp"] = "small_gicp"
@@ -49,72 +45,44 @@ class SmallGicpConfig(RegistratorConfig):
     """small_gicp's own voxel downsampling, in resolutions."""
     threads: int = Field(default=2, gt=0)
     """Worker threads."""
-    inlier_distance: float = Field(default=2.0, gt=0)
-    """Distance for the reported fitness and RMSE, in resolutions."""
 
 
-class Gicp:
+class Gicp(BaseRegistrator[GicpConfig]):
     """Open3D generalized ICP."""
 
-    def __init__(self, cfg: GicpConfig) -> None:
-        self.cfg = cfg
-
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
+    def solve(self, job: Job) -> Estimate:
         """Refine rotation and translation; (N, 3) source, (M, 3) target."""
         import open3d as o3d
 
-        t0 = time.perf_counter()
         cfg = self.cfg
         est = o3d.pipelines.registration.TransformationEstimationForGeneralizedICP(
-            epsilon=1e-3, kernel=_kernel(cfg.kernel, cfg.kernel_scale * resolution)
+            epsilon=1e-3, kernel=_kernel(cfg.kernel, cfg.kernel_scale * job.resolution)
         )
         T, it, conv = refine_open3d(
-            source,
-            target,
-            T_target_source_init,
+            job.source,
+            job.target,
+            job.start,
             estimation=est,
-            max_distance=cfg.max_distance * resolution,
+            max_distance=cfg.max_distance * job.resolution,
             max_iterations=cfg.max_iterations,
             target_normal_radius=None,
         )
-        fitness, rmse = fitness_rmse(
-            T.apply(source), cKDTree(target), cfg.inlier_distance * resolution
-        )
-        return RegistrationResult(T, conv, it, fitness, rmse, time.perf_counter() - t0)
+        return Estimate(T, conv, it)
 
 
-class SmallGicp:
+class SmallGicp(BaseRegistrator[SmallGicpConfig]):
     """small_gicp's ``align`` (GICP by default), run on the source pre-mapped by the init."""
 
-    def __init__(self, cfg: SmallGicpConfig) -> None:
-        self.cfg = cfg
-
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
+    def solve(self, job: Job) -> Estimate:
         """Refine rotation and translation; (N, 3) source, (M, 3) target."""
         small_gicp = optional_import("small_gicp", "registration", "the small_gicp registrator")
-        t0 = time.perf_counter()
         cfg = self.cfg
-        moved = T_target_source_init.apply(source)
+        resolution = job.resolution
+        moved = job.start.apply(job.source)
         # small_gicp quantises at 21 bits per axis: work relative to the target's centre.
-        c = target.mean(axis=0)
+        c = job.target.mean(axis=0)
         res = small_gicp.align(
-            np.ascontiguousarray(target - c),
+            np.ascontiguousarray(job.target - c),
             np.ascontiguousarray(moved - c),
             registration_type=cfg.variant,
             voxel_resolution=resolution,
@@ -125,13 +93,8 @@ class SmallGicp:
         )
         M = np.asarray(res.T_target_source)
         centre = Sim3(1.0, np.eye(3), c)
-        T = centre @ Sim3(1.0, M[:3, :3], M[:3, 3]) @ centre.inverse() @ T_target_source_init
-        fitness, rmse = fitness_rmse(
-            T.apply(source), cKDTree(target), cfg.inlier_distance * resolution
-        )
-        return RegistrationResult(
-            T, bool(res.converged), int(res.iterations), fitness, rmse, time.perf_counter() - t0
-        )
+        T = centre @ Sim3(1.0, M[:3, :3], M[:3, 3]) @ centre.inverse() @ job.start
+        return Estimate(T, bool(res.converged), int(res.iterations))
 
 
 register_registrator("gicp", GicpConfig, lambda cfg: Gicp(cfg), "fine: generalized ICP (Open3D)")

@@ -17,14 +17,15 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from fusion.geometry import estimate_similarity
-from fusion.registration.base import RegistratorConfig, register_registrator
+from fusion.registration.base import register_registrator
 from fusion.registration.preprocess import fitness_rmse, query_workers
+from fusion.registration.template import BaseRegistrator, Estimate, FineConfig, Job
 from fusion.types import F64, RegistrationResult, Sim3
 
 log = logging.getLogger(__name__)
 
 
-class IcpPointToPointConfig(RegistratorConfig):
+class IcpPointToPointConfig(FineConfig):
     """Trimmed point-to-point ICP; each step is a closed-form (weighted) Umeyama similarity."""
 
     type: Literal["icp_point_to_point"] = "icp_point_to_point"
@@ -44,11 +45,9 @@ class IcpPointToPointConfig(RegistratorConfig):
     tolerance: float = Field(default=1e-5, gt=0)
     """Stop when the relative change of the transform (rotation rad, scale, translation in
     resolutions) falls below this."""
-    inlier_distance: float = Field(default=2.0, gt=0)
-    """Distance for the reported fitness and RMSE, in resolutions."""
 
 
-class IcpPointToPlaneConfig(RegistratorConfig):
+class IcpPointToPlaneConfig(FineConfig):
     """Point-to-plane ICP (Gauss-Newton) with a robust kernel and an optional scale."""
 
     type: Literal["icp_point_to_plane"] = "icp_point_to_plane"
@@ -69,36 +68,15 @@ class IcpPointToPlaneConfig(RegistratorConfig):
     """Target normal-estimation radius, in resolutions."""
     tolerance: float = Field(default=1e-6, gt=0)
     """Stop when the update (rotation rad, scale, translation in resolutions) is below this."""
-    inlier_distance: float = Field(default=2.0, gt=0)
-    """Distance for the reported fitness and RMSE, in resolutions."""
 
 
-class IcpPointToPoint:
+class IcpPointToPoint(BaseRegistrator[IcpPointToPointConfig]):
     """Trimmed ICP with an optional scale; robust to partial overlap through trimming and an
     adaptive correspondence distance."""
 
-    def __init__(self, cfg: IcpPointToPointConfig) -> None:
-        self.cfg = cfg
-
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
-        """Refine ``T_target_source_init``; (N, 3) source, (M, 3) target, resolution in target
-        units."""
-        return self.refine(source, target, cKDTree(target), T_target_source_init, resolution)
-
-    def refine(
-        self, source: F64, target: F64, tree: cKDTree, T_target_source_init: Sim3, resolution: float
-    ) -> RegistrationResult:
-        """:meth:`register` with a KD-tree of ``target`` built by the caller (reused by the
-        restarts of the registration pipeline)."""
-        return self.refine_many(source, target, tree, [(T_target_source_init, resolution)])[0]
+    def run(self, job: Job) -> RegistrationResult:
+        """Refine ``job.start``; (N, 3) source, (M, 3) target, resolution in target units."""
+        return self.refine_many(job.source, job.target, job.tree, [(job.start, job.resolution)])[0]
 
     def refine_many(
         self, source: F64, target: F64, tree: cKDTree, starts: list[tuple[Sim3, float]]
@@ -266,36 +244,23 @@ def _small_rotation(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * K @ K
 
 
-class IcpPointToPlane:
+class IcpPointToPlane(BaseRegistrator[IcpPointToPlaneConfig]):
     """Gauss-Newton point-to-plane ICP with robust weights; 6 or 7 (with scale) parameters."""
 
-    def __init__(self, cfg: IcpPointToPlaneConfig) -> None:
-        self.cfg = cfg
-
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-        target_normals: F64 | None = None,
-    ) -> RegistrationResult:
-        """Refine ``T_target_source_init``; (N, 3) source, (M, 3) target (target units).
-
-        ``target_normals`` (M, 3): the target's unit normals, when the caller has them
-        (otherwise estimated within ``normal_radius`` resolutions)."""
+    def solve(self, job: Job) -> Estimate:
+        """Refine ``job.start``; (N, 3) source, (M, 3) target (target units). The target's
+        normals are the job's when it has them (otherwise estimated within ``normal_radius``
+        resolutions)."""
         from fusion.registration.preprocess import estimate_normals
 
-        t0 = time.perf_counter()
         cfg = self.cfg
-        tree = cKDTree(target)
-        if target_normals is not None and target_normals.shape == target.shape:
-            normals = target_normals
+        source, target, resolution = job.source, job.target, job.resolution
+        tree = job.tree
+        if job.target_normals is not None and job.target_normals.shape == target.shape:
+            normals = job.target_normals
         else:
             normals = estimate_normals(target, cfg.normal_radius * resolution)
-        T = T_target_source_init
+        T = job.start
         n_src = len(source)
         d_max = cfg.max_distance * resolution
         k = cfg.kernel_scale * resolution
@@ -309,16 +274,10 @@ class IcpPointToPlane:
             if ok.sum() < 10:
                 break
             x = x[ok]
-            q = target[idx[ok]]
             n = normals[idx[ok]]
             c = x.mean(axis=0)
-            xc = x - c
-            r = np.einsum("ij,ij->i", x - q, n)
-            J = np.empty((len(x), n_par))
-            J[:, 0:3] = np.cross(xc, n)
-            J[:, 3:6] = n
-            if cfg.with_scale:
-                J[:, 6] = np.einsum("ij,ij->i", xc, n)
+            r = np.einsum("ij,ij->i", x - target[idx[ok]], n)
+            J = plane_jacobian(x - c, n, cfg.with_scale)
             w = _robust_weights(r, cfg.kernel, k)
             if w.sum() <= 0:
                 break
@@ -330,8 +289,7 @@ class IcpPointToPlane:
             s = 1.0 + (delta[6] if cfg.with_scale else 0.0)
             if s <= 0:
                 break
-            T_delta = Sim3(s, R, c + delta[3:6] - s * (R @ c))
-            T = T_delta @ T
+            T = Sim3(s, R, c + delta[3:6] - s * (R @ c)) @ T
             change = max(
                 float(np.linalg.norm(delta[0:3])),
                 abs(s - 1.0),
@@ -340,8 +298,19 @@ class IcpPointToPlane:
             if change < cfg.tolerance:
                 converged = True
                 break
-        fitness, rmse = fitness_rmse(T.apply(source), tree, cfg.inlier_distance * resolution)
-        return RegistrationResult(T, converged, it, fitness, rmse, time.perf_counter() - t0)
+        return Estimate(T, converged, it)
+
+
+def plane_jacobian(xc: F64, n: F64, with_scale: bool) -> F64:
+    """(K, 6 or 7) Jacobian of the point-to-plane residuals ``n · (x − q)`` for a perturbation
+    of the mapped source points ``x = c + xc`` about their centroid ``c``: rotation vector,
+    translation and (``with_scale``) log scale, applied on the left in the target frame."""
+    J = np.empty((len(xc), 7 if with_scale else 6))
+    J[:, 0:3] = np.cross(xc, n)
+    J[:, 3:6] = n
+    if with_scale:
+        J[:, 6] = np.einsum("ij,ij->i", xc, n)
+    return J
 
 
 register_registrator(

@@ -17,10 +17,9 @@ the ambiguity check.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
-import time
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -34,7 +33,8 @@ from fusion.registration.preprocess import (
     subsample,
     voxel_downsample,
 )
-from fusion.types import F64, RegistrationResult, Sim3
+from fusion.registration.template import BaseRegistrator, Estimate, Job
+from fusion.types import F64, Sim3
 
 log = logging.getLogger(__name__)
 
@@ -134,37 +134,41 @@ def scale_hypotheses(base: float, lo: float, hi: float, step: float) -> list[flo
     return [base * lo * (hi / lo) ** (k / (n - 1)) for k in range(n)]
 
 
-class _FeatureRegistrator:
-    def __init__(self, cfg: _FeatureConfig) -> None:
-        self.cfg = cfg
+@dataclass
+class _Search:
+    """One scale search: the init-mapped source and the target, their centres and robust radii,
+    the features cache and the hypotheses tried so far."""
 
+    src0: F64
+    target: F64
+    c_s: F64
+    c_t: F64
+    r_s: float
+    r_t: float
+    seed: int
+    cache: dict[float, Features] = field(default_factory=dict)
+    tried: list[dict[str, object]] = field(default_factory=list)
+
+
+class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
     def _match(self, src, tgt, voxel: float, seed: int) -> np.ndarray:  # type: ignore[no-untyped-def]
         raise NotImplementedError
 
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 0.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
-        """Search scale hypotheses; per hypothesis match FPFH features. ``resolution`` unused.
+    def solve(self, job: Job) -> Estimate:
+        """Search scale hypotheses; per hypothesis match FPFH features. ``job.resolution`` is
+        not used.
 
-        The translation and rotation of ``T_target_source_init`` are kept as the starting frame
-        of the source; with a non-identity init its scale is trusted within
-        ``hint_scale_tolerance``.
+        The translation and rotation of ``job.T_init`` are kept as the starting frame of the
+        source; with an initial transform (a hint) its scale is trusted within
+        ``hint_scale_tolerance``, without one (None) the scales span ``extent_ratio_range``.
         """
-        t0 = time.perf_counter()
         cfg = self.cfg
-        src0 = T_target_source_init.apply(source)
-        c_s = np.median(src0, axis=0)
-        c_t = np.median(target, axis=0)
-        r_s = robust_radius(src0, c_s)
-        r_t = robust_radius(target, c_t)
-        is_identity = np.allclose(T_target_source_init.matrix, np.eye(4))
-        if is_identity:
+        T0 = job.start
+        src0 = T0.apply(job.source)
+        c_s, c_t = np.median(src0, axis=0), np.median(job.target, axis=0)
+        r_s, r_t = robust_radius(src0, c_s), robust_radius(job.target, c_t)
+        search = _Search(src0, job.target, c_s, c_t, r_s, r_t, job.seed)
+        if job.T_init is None:
             lo, hi = cfg.extent_ratio_range
             scales = scale_hypotheses(r_t / r_s, lo, hi, cfg.hypothesis_step)
             likely = cfg.likely_extent_ratio * r_t / r_s
@@ -172,96 +176,80 @@ class _FeatureRegistrator:
             tol = cfg.hint_scale_tolerance
             scales = scale_hypotheses(1.0, 1.0 / tol, tol, cfg.hypothesis_step)
             likely = 1.0
-        order = sorted(range(len(scales)), key=lambda k: abs(math.log(scales[k] / likely)))
-        accept = cfg.accept_fitness if cfg.accept_fitness is not None else math.inf
-        tried: list[dict[str, object]] = []
-        cache: dict[float, Features] = {}
-        hypothesis = functools.partial(
-            self._hypothesis, src0, target, c_s, c_t, r_s, features=(seed, cache)
-        )
+        # (seed offset, scale) of each hypothesis, the likeliest first
+        order = sorted(enumerate(scales), key=lambda ks: abs(math.log(ks[1] / likely)))
         screened: list[tuple[float, Sim3]] = []
         if cfg.screen_voxel_fraction is not None and len(scales) > cfg.screen_keep:
-            for k in order:
-                got = hypothesis(scales[k], cfg.screen_voxel_fraction, seed + k)
-                tried.append({"pass": "screen", **got[2]})
-                if got[0] is not None and got[1] is not None:
-                    screened.append((got[0], got[1] @ T_target_source_init))
-                    if got[0] >= accept:
-                        break
-            screened.sort(key=lambda c: -c[0])
-            init_scale = T_target_source_init.scale
-            scales = [T.scale / init_scale for _, T in screened[: cfg.screen_keep]]
-            order = list(range(len(scales)))
+            screened = self._pass(search, order, cfg.screen_voxel_fraction, "screen", 0)
+            screened = sorted(((f, T @ T0) for f, T in screened), key=lambda c: -c[0])
+            order = list(enumerate(T.scale / T0.scale for _, T in screened[: cfg.screen_keep]))
             # Screened hypotheses stay available as alternatives (for restarts), ranked below
             # the final ones.
             screened = [(0.5 * f, T) for f, T in screened]
-        best: tuple[float, Sim3] | None = None
-        candidates: list[tuple[float, Sim3]] = []
-        for k in order:
-            fitness, T_c, record = hypothesis(scales[k], cfg.voxel_fraction, seed + 1000 + k)
-            tried.append({"pass": "final", **record})
-            if fitness is None or T_c is None:
-                continue
-            T = T_c @ T_target_source_init
-            candidates.append((fitness, T))
-            if best is None or fitness > best[0]:
-                best = (fitness, T)
-            if fitness >= accept:
-                break
-        runtime = time.perf_counter() - t0
-        if best is None:
-            return RegistrationResult(
-                T_target_source=T_target_source_init,
-                converged=False,
-                iterations=len(tried),
-                fitness=0.0,
-                inlier_rmse=float("inf"),
-                runtime_s=runtime,
-                diagnostics={"hypotheses": tried, "r_source": r_s, "r_target": r_t},
+        final = self._pass(search, order, cfg.voxel_fraction, "final", 1000)
+        candidates = [(f, T @ T0) for f, T in final]
+        return self._estimate(search, candidates, screened, T0)
+
+    def _pass(
+        self,
+        search: _Search,
+        order: list[tuple[int, float]],
+        voxel_fraction: float,
+        name: str,
+        offset: int,
+    ) -> list[tuple[float, Sim3]]:
+        """Match at each (k, scale) of ``order`` in turn at ``voxel_fraction`` (seed offset
+        ``offset + k``), stopping at the first whose fitness reaches ``accept_fitness``;
+        (fitness, T mapping the init-mapped source) each."""
+        accept = self.cfg.accept_fitness if self.cfg.accept_fitness is not None else math.inf
+        out = []
+        for k, s in order:
+            fitness, T, record = self._hypothesis(
+                search, s, voxel_fraction, search.seed + offset + k
             )
-        fitness, T = best
-        alternatives = _alternatives(candidates + screened, T, cfg.alternatives)
-        rival = alternatives[0] if alternatives else None
-        log.debug(
-            "coarse: %d hypotheses, best fitness %.3f, scale %.4g", len(scales), fitness, T.scale
-        )
-        return RegistrationResult(
-            T_target_source=T,
-            converged=True,
-            iterations=len(tried),
-            fitness=fitness,
-            inlier_rmse=float("nan"),
-            runtime_s=runtime,
-            diagnostics={
-                "hypotheses": tried,
-                "r_source": r_s,
-                "r_target": r_t,
-                "rival": rival,
-                "alternatives": alternatives,
-            },
-        )
+            search.tried.append({"pass": name, **record})
+            if fitness is not None and T is not None:
+                out.append((fitness, T))
+                if fitness >= accept:
+                    break
+        return out
+
+    def _estimate(
+        self,
+        search: _Search,
+        candidates: list[tuple[float, Sim3]],
+        screened: list[tuple[float, Sim3]],
+        T0: Sim3,
+    ) -> Estimate:
+        """The best candidate with the distinct runner-ups as alternatives (or the start,
+        not converged, when no hypothesis gave a transform)."""
+        diagnostics: dict[str, object] = {
+            "hypotheses": search.tried,
+            "r_source": search.r_s,
+            "r_target": search.r_t,
+        }
+        if not candidates:
+            return Estimate(T0, False, len(search.tried), diagnostics, (0.0, float("inf")))
+        fitness, T = max(candidates, key=lambda c: c[0])
+        alternatives = _alternatives(candidates + screened, T, self.cfg.alternatives)
+        log.debug("coarse: best fitness %.3f, scale %.4g", fitness, T.scale)
+        diagnostics["rival"] = alternatives[0] if alternatives else None
+        diagnostics["alternatives"] = alternatives
+        return Estimate(T, True, len(search.tried), diagnostics, (fitness, float("nan")))
 
     def _hypothesis(
-        self,
-        src0: F64,
-        target: F64,
-        c_s: F64,
-        c_t: F64,
-        r_s: float,
-        s: float,
-        voxel_fraction: float,
-        seed: int,
-        features: tuple[int, dict[float, Features]],
+        self, search: _Search, s: float, voxel_fraction: float, seed: int
     ) -> tuple[float | None, Sim3 | None, dict[str, object]]:
         """Match features of the source scaled by ``s`` at a voxel of ``voxel_fraction × r_s × s``;
         returns (fitness, T mapping the init-mapped source into the target, record).
 
         The source's features do not depend on ``s``: voxels, normal and feature radii all
         scale with it, so the voxelised source is ``s ×`` the unscaled one and FPFH (angles)
-        is unchanged. They are computed once per ``voxel_fraction`` (kept in the cache of
-        ``features``, with the seed of their subsample: the same whatever the order).
+        is unchanged. They are computed once per ``voxel_fraction`` (kept in the search's cache,
+        with the seed of their subsample: the same whatever the order).
         """
         cfg = self.cfg
+        src0, target, c_s, c_t, r_s = search.src0, search.target, search.c_s, search.c_t, search.r_s
         voxel = voxel_fraction * r_s * s
         S_h = Sim3(s, np.eye(3), -s * c_s)  # centred, scaled source
         kw = {
@@ -269,7 +257,7 @@ class _FeatureRegistrator:
             "feature_factor": cfg.feature_factor,
             "max_nn": cfg.feature_neighbours,
         }
-        feature_seed, cache = features
+        feature_seed, cache = search.seed, search.cache
         if voxel_fraction not in cache:
             unit_voxel = voxel_fraction * r_s
             unit = subsample(voxel_downsample(src0 - c_s, unit_voxel), cfg.max_points, feature_seed)

@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
 from fusion.errors import ConfigError
 from fusion.registration.base import build_registrator
@@ -17,8 +16,9 @@ from fusion.registration.learned.checkpoint import load_model
 from fusion.registration.learned.common import fold_back, normalise, pick_points, resolve_weights
 from fusion.registration.learned.config import DeepGmrConfig, RpmNetConfig, _LearnedConfig
 from fusion.registration.learned.mixture import Mixture, ml_similarity, refine_mixture
-from fusion.registration.preprocess import check_points, fitness_rmse, median_spacing
-from fusion.types import F64, RegistrationResult, Sim3
+from fusion.registration.preprocess import check_points, median_spacing
+from fusion.registration.template import BaseRegistrator, Estimate, Job
+from fusion.types import Sim3
 
 log = logging.getLogger(__name__)
 
@@ -40,11 +40,11 @@ def to_sim3(s: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> Sim3:
     return Sim3(float(s[0]), R64, t[0].detach().cpu().double().numpy())
 
 
-class LearnedRegistrator:
+class LearnedRegistrator(BaseRegistrator[_LearnedConfig]):
     """A ``deepgmr`` or ``rpmnet`` registrator with its weights loaded (on ``cfg.device``)."""
 
     def __init__(self, cfg: _LearnedConfig) -> None:
-        self.cfg = cfg
+        super().__init__(cfg)
         self.weights = resolve_weights(cfg.weights, cfg.type)
         self.device = select_device(cfg.device)
         model, data = load_model(self.weights, cfg.type)
@@ -80,22 +80,14 @@ class LearnedRegistrator:
             weights = out["w"][0].cpu().numpy().round(4).tolist()
             return to_sim3(out["s"], out["R"], out["t"]), {"component_weights": weights}, mix
 
-    def register(
-        self,
-        source: F64,
-        target: F64,
-        T_target_source_init: Sim3,
-        *,
-        resolution: float = 1.0,
-        seed: int = 0,
-    ) -> RegistrationResult:
+    def solve(self, job: Job) -> Estimate:
         """Register (N, 3) source onto (M, 3) target from ``T_target_source_init`` (applied to
         the source first); the network runs on ``points`` points of each cloud (picked by
         ``sampling``), DeepGMR's ``ml`` solve on ``ml_points`` random ones.
         ``resolution`` is not used (see the ``resolution`` option)."""
-        t0 = time.perf_counter()
-        source = check_points(source, "source")
-        target = check_points(target, "target")
+        source = check_points(job.source, "source")
+        target = check_points(job.target, "target")
+        seed, T_target_source_init = job.seed, job.start
         rng = np.random.default_rng(seed)
         moved = T_target_source_init.apply(source)
         xs, T_ns = normalise(pick_points(moved, self.points, rng, self.sampling))
@@ -140,15 +132,4 @@ class LearnedRegistrator:
             diagnostics["network_matrix"] = T.matrix.tolist()
             diagnostics["refine"] = {"iterations": r.iterations, "converged": r.converged}
             T, converged, iterations = r.T_target_source, r.converged, iterations + r.iterations
-        fitness, rmse = fitness_rmse(
-            T.apply(source), cKDTree(target), self.cfg.inlier_distance * res
-        )
-        return RegistrationResult(
-            T_target_source=T,
-            converged=converged,
-            iterations=iterations,
-            fitness=fitness,
-            inlier_rmse=rmse,
-            runtime_s=time.perf_counter() - t0,
-            diagnostics=diagnostics,
-        )
+        return Estimate(T, converged, iterations, diagnostics, resolution=res)

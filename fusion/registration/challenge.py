@@ -1,0 +1,247 @@
+"""The challenge step: the fine chain's result against rival alignments.
+
+Rivals are the coarse step's runner-ups and turns of the winner about the source's principal
+axes (the alignments a near-symmetric object confuses with the right one). Each is refined
+quickly on a subset; a rival that fits better takes over, and the best rival that ends
+elsewhere is refined fully and compared by the structure-weighted fitness. What it finds goes
+into the ``restart`` record that the checks judge (an ambiguous alignment is refused).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fusion.registration.base import build_registrator
+from fusion.registration.classical.icp import IcpPointToPoint
+from fusion.registration.config import RegistrationConfig
+from fusion.registration.prepared import (
+    Prepared,
+    PreparedCloud,
+    fine_chain,
+    fitness_of,
+    subset,
+)
+from fusion.registration.preprocess import nn_distances
+from fusion.types import F64, RegistrationResult, Sim3
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Challenge:
+    """What the challenge decided.
+
+    Attributes:
+        T: the winning alignment (centred frames).
+        start_scale: the scale the winner's fine chain started from (the scale check compares
+            with it).
+        restart: the best distinct rival (fitness, share of the winner's, rotation and scale
+            away), or None.
+        steps: its step records.
+    """
+
+    T: Sim3
+    start_scale: float
+    restart: dict[str, Any] | None = None
+    steps: list[dict[str, Any]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Try:
+    """One alignment tried: its quick fitness, the transform, the scale it started from."""
+
+    fitness: float
+    T: Sim3
+    start_scale: float
+
+
+def structure_weights(xyz: F64, neighbours: int = 16) -> F64:
+    """(N,) weight of each of the (N, 3) points: the surface variation λ₃ / (λ₁ + λ₂ + λ₃) of
+    its ``neighbours`` nearest points (0 on a plane, 1/3 for isotropic scatter).
+
+    Planes (floors, walls) fit equally well under many wrong alignments; corners, edges and
+    curved detail do not, so scores weighted by this tell an alignment from its twins."""
+    from fusion.metrics.covariance import eigen_features
+
+    k = max(3, min(neighbours, len(xyz)))
+    return np.nan_to_num(eigen_features(xyz, k)["surface_variation"], nan=0.0)
+
+
+def tight_fitness(
+    ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, weights: F64
+) -> float:
+    """Share of the source's structure (``weights``) within ``checks.rival_distance``
+    resolutions of the target: a stricter score that separates an alignment from its
+    near-symmetric twin."""
+    _, _, residuals, resolution = fitness_of(ps, pt, T, cfg)
+    inside = residuals <= cfg.checks.rival_distance * resolution
+    return float(np.sum(weights * inside) / max(float(np.sum(weights)), 1e-300))
+
+
+def flips(source_in_target: F64, T: Sim3, angles_deg: list[float]) -> list[Sim3]:
+    """``T`` followed by a turn by each of ``angles_deg`` about each principal axis of the mapped
+    source (through its centroid): the alignments a near-symmetric object confuses with the
+    right one."""
+    from scipy.spatial.transform import Rotation
+
+    c = source_in_target.mean(axis=0)
+    _, V = np.linalg.eigh(np.cov((source_in_target - c).T))
+    out = []
+    for i in range(3):
+        for angle in angles_deg:
+            R = Rotation.from_rotvec(np.radians(angle) * V[:, i]).as_matrix()
+            out.append(Sim3(1.0, R, c - R @ c) @ T)
+    return out
+
+
+def distinct(a: Sim3, b: Sim3) -> bool:
+    """Whether two alignments differ by more than 2° or 2 % in scale."""
+    return (a.inverse() @ b).rotation_angle_deg() > 2.0 or abs(np.log(a.scale / b.scale)) > 0.02
+
+
+def rival_starts(
+    ps: PreparedCloud, T_best: Sim3, coarse: RegistrationResult | None, cfg: RegistrationConfig
+) -> list[Sim3]:
+    """The coarse step's distinct runner-ups (up to ``checks.restarts``) and the turns of the
+    winner about the source's principal axes (``checks.flip_restarts``)."""
+    starts: list[Sim3] = []
+    if coarse is not None:
+        for alt in coarse.diagnostics.get("alternatives", [])[: cfg.checks.restarts]:
+            starts.append(Sim3.from_matrix(np.asarray(alt["matrix"])))
+    if cfg.checks.flip_restarts:
+        starts += flips(T_best.apply(ps.xyz), T_best, cfg.checks.flip_angles_deg)
+    return starts
+
+
+def quick_config(cfg: RegistrationConfig) -> RegistrationConfig:
+    """The chain of a quick restart: its first fine step, at most ``restart_iterations``."""
+    first = cfg.fine[:1]
+    if first and "max_iterations" in type(first[0]).model_fields:
+        limit = min(int(first[0].model_dump()["max_iterations"]), cfg.checks.restart_iterations)
+        first = [first[0].model_copy(update={"max_iterations": limit})]
+    return cfg.model_copy(update={"fine": first})
+
+
+def screen(
+    ps_sub: PreparedCloud,
+    pt: PreparedCloud,
+    T_best: Sim3,
+    starts: list[Sim3],
+    reach: float,
+    least_share: float,
+) -> list[tuple[int, Sim3]]:
+    """The starts (index, T) whose share of ``ps_sub`` within ``reach`` of the target is at
+    least ``least_share`` × the winner's (the others cannot end better than it)."""
+    moved = np.concatenate([T.apply(ps_sub.xyz) for T in [T_best, *starts]])  # one query
+    near = np.isfinite(nn_distances(moved, pt.tree, reach)).reshape(len(starts) + 1, -1)
+    overlaps = near.mean(axis=1)
+    least = least_share * overlaps[0]
+    return [(k, T0) for k, T0 in enumerate(starts) if overlaps[k + 1] >= least]
+
+
+def restarts(
+    ps_sub: PreparedCloud,
+    pt: PreparedCloud,
+    T_best: Sim3,
+    starts: list[Sim3],
+    cfg: RegistrationConfig,
+    seed: int,
+) -> list[Try]:
+    """The quick chain (:func:`quick_config`) from each of ``starts`` that passes the
+    :func:`screen`, on the source subset ``ps_sub``."""
+    reach = 4.0 * cfg.checks.inlier_distance * max(pt.voxel, T_best.scale * ps_sub.voxel)
+    kept = screen(ps_sub, pt, T_best, starts, reach, cfg.checks.restart_screen)
+    if not kept:
+        return []
+    sub = quick_config(cfg)
+    reg = build_registrator(sub.fine[0]) if sub.fine else None
+    if isinstance(reg, IcpPointToPoint):
+        # All starts at once (one KD-tree query per iteration for all of them).
+        jobs = [(T0, max(pt.voxel, T0.scale * ps_sub.voxel)) for _, T0 in kept]
+        ends = reg.refine_many(ps_sub.xyz, pt.xyz, pt.tree, jobs)
+        refined = [(T0, r.T_target_source) for (_, T0), r in zip(kept, ends, strict=True)]
+    else:
+
+        def refine(job: tuple[int, Sim3]) -> tuple[Sim3, Sim3]:
+            k, T0 = job
+            return T0, fine_chain(ps_sub, pt, T0, sub, seed + 100 + k)[0]
+
+        # Independent restarts on two threads (the KD-tree queries release the GIL).
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            refined = list(pool.map(refine, kept))
+    return [Try(fitness_of(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale) for T0, T_r in refined]
+
+
+def refine_rival(
+    prep: Prepared,
+    ps_sub: PreparedCloud,
+    winner: Try,
+    rival: Try,
+    cfg: RegistrationConfig,
+    seed: int,
+) -> tuple[Try, Try]:
+    """The whole chain from ``rival`` on the subset, then winner and rival compared by the
+    structure-weighted fitness; a rival that wins is finished on every source point.
+    Returns (winner, loser), their fitness the structure-weighted one."""
+    weights = structure_weights(ps_sub.xyz)
+    T_r, _ = fine_chain(ps_sub, prep.pt, rival.T, cfg, seed + 200)
+    best = Try(tight_fitness(ps_sub, prep.pt, winner.T, cfg, weights), winner.T, winner.start_scale)
+    other = Try(tight_fitness(ps_sub, prep.pt, T_r, cfg, weights), T_r, rival.start_scale)
+    if other.fitness <= best.fitness:
+        return best, other
+    log.info("the refined rival fits better (%.3f > %.3f); taking it", other.fitness, best.fitness)
+    T_all, _ = fine_chain(
+        prep.ps, prep.pt, T_r, cfg, seed + 300, first_points=cfg.fine_first_points
+    )
+    return Try(other.fitness, T_all, other.start_scale), best
+
+
+def challenge(
+    prep: Prepared,
+    T: Sim3,
+    coarse: RegistrationResult | None,
+    start_scale: float,
+    cfg: RegistrationConfig,
+    seed: int,
+) -> Challenge:
+    """Challenge the fine chain's ``T`` (centred frames) by the rivals; see the module."""
+    t0 = time.perf_counter()
+    ps_sub = subset(prep.ps, cfg.checks.restart_points, seed)
+    mine = Try(fitness_of(ps_sub, prep.pt, T, cfg)[0], T, start_scale)
+    tries = [mine, *restarts(ps_sub, prep.pt, T, rival_starts(prep.ps, T, coarse, cfg), cfg, seed)]
+    out = Challenge(T, start_scale)
+    if len(tries) == 1:
+        return out
+    best = max(tries, key=lambda x: x.fitness)
+    if best is not mine and distinct(best.T, T):
+        # A restart won elsewhere: finish it with the rest of the chain. (One that ends where
+        # the chain did only scores higher by the quick step's own criterion.)
+        log.info("a restart fits better (%.3f > %.3f); taking it", best.fitness, mine.fitness)
+        rest = cfg.model_copy(update={"fine": cfg.fine[1:]})
+        out.T, _ = fine_chain(prep.ps, prep.pt, best.T, rest, seed)
+        out.start_scale = best.start_scale
+    others = sorted((t for t in tries if distinct(t.T, out.T)), key=lambda x: -x.fitness)
+    prep.steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
+    if not others or others[0].fitness < cfg.checks.max_rival_fitness * best.fitness:
+        return out
+    # A quick restart that scores close: refine it fully before calling it a rival.
+    t0 = time.perf_counter()
+    winner, loser = refine_rival(
+        prep, ps_sub, Try(best.fitness, out.T, out.start_scale), others[0], cfg, seed
+    )
+    out.T, out.start_scale = winner.T, winner.start_scale
+    prep.steps.append({"step": "rival refined", "time_s": time.perf_counter() - t0})
+    if distinct(loser.T, winner.T):
+        out.restart = {
+            "fitness": loser.fitness,
+            "share": loser.fitness / max(winner.fitness, 1e-12),
+            "rotation_deg": (loser.T.inverse() @ winner.T).rotation_angle_deg(),
+            "scale_ratio": loser.T.scale / winner.T.scale,
+        }
+    return out
