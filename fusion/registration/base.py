@@ -41,13 +41,14 @@ class Registrator(Protocol):
         self,
         source: F64,
         target: F64,
-        T_target_source_init: Sim3,
+        T_target_source_init: Sim3 | None,
         *,
         resolution: float = 1.0,
         seed: int = 0,
     ) -> RegistrationResult:
         """Args: source (N, 3) and target (M, 3) points (target units are the output's);
-        the initial similarity source → target; ``resolution``: the characteristic point
+        the initial similarity source → target (None: no prior; a global method then searches
+        widely, a local one starts from the identity); ``resolution``: the characteristic point
         spacing in target units (config distances are multiples of it); ``seed`` for any
         sampling. Returns a RegistrationResult whose ``T_target_source`` includes the initial
         transform."""

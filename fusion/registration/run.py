@@ -127,7 +127,7 @@ def coarse_step(
     if cfg.coarse is None:
         return (prep.T_start if prep.T_start is not None else Sim3.identity()), None
     reg = build_registrator(cfg.coarse)
-    res = reg.register(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)  # type: ignore[arg-type]
+    res = reg.register(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)
     prep.steps.append(step_record(f"coarse:{cfg.coarse.type}", res))
     return res.T_target_source, res
 
