@@ -19,8 +19,10 @@ def check_result(
     """Raise :class:`RegistrationFailed` (with the diagnostics) when any check fails.
 
     Checks: fitness ≥ ``min_fitness``; inlier RMSE ≤ ``max_rmse`` × ``resolution`` (target
-    units); scale inside ``scale_range``; no rival coarse hypothesis nearly as good (ambiguity);
-    the fine chain did not change the coarse scale by more than ``max_fine_scale_change``.
+    units); scale inside ``scale_range``; the coarse step (when there is one) converged; no
+    rival alignment (``diagnostics["restart"]``: one that ends elsewhere, turned, scaled or
+    slid) nearly as good (ambiguity); the fine chain did not change the scale it started from
+    (the coarse step's, or the hint's) by more than ``max_fine_scale_change``.
     """
     T = result.T_target_source
     max_rmse = checks.max_rmse * resolution
@@ -32,25 +34,27 @@ def check_result(
     lo, hi = checks.scale_range
     if not lo <= T.scale <= hi:
         problems.append(f"scale {T.scale:.4g} outside [{lo:g}, {hi:g}]")
-    if coarse is not None:
-        if not coarse.converged:
+    if coarse is not None and not coarse.converged:
+        problems.append(
+            "the coarse step did not converge (no consistent hypothesis, or a solve that "
+            "did not settle)"
+        )
+    restart = result.diagnostics.get("restart")
+    if restart and result.fitness > 0:
+        share = float(restart["share"])
+        if share >= checks.max_rival_fitness:
             problems.append(
-                "the coarse step did not converge (no consistent hypothesis, or a solve that "
-                "did not settle)"
+                f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
+                f"{restart['scale_ratio']:.3f} / {restart.get('shift', 0.0):.3g} target units "
+                f"away reaches {share:.0%} of the best fitness"
             )
-        restart = result.diagnostics.get("restart")
-        if restart and result.fitness > 0:
-            share = float(restart["share"])
-            disagree = restart["rotation_deg"] > 2.0 or abs(math.log(restart["scale_ratio"])) > 0.02
-            if disagree and share >= checks.max_rival_fitness:
-                problems.append(
-                    f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
-                    f"{restart['scale_ratio']:.3f} away reaches {share:.0%} of the best fitness"
-                )
-        coarse_scale = result.diagnostics.get("coarse_scale", T.scale)
-        change = math.exp(abs(math.log(T.scale / coarse_scale)))
-        if change > checks.max_fine_scale_change:
-            problems.append(f"fine steps changed the scale by ×{change:.3f}")
+    start_scale = result.diagnostics.get("coarse_scale", T.scale)
+    change = math.exp(abs(math.log(T.scale / start_scale)))
+    if change > checks.max_fine_scale_change:
+        problems.append(f"fine steps changed the scale by ×{change:.3f}")
+    degeneracy = result.diagnostics.get("degeneracy")
+    if degeneracy and degeneracy["verdict"] == "degenerate":
+        problems += [w["words"] for w in degeneracy["weak_directions"]]
     if problems:
         raise RegistrationFailed(
             f"registration refused: {'; '.join(problems)} (fitness {result.fitness:.3f}, "

@@ -6,7 +6,7 @@ keep their key path (``fine[0].max_iterations``); an unknown ``type`` lists the 
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
@@ -108,6 +108,29 @@ class HintsConfig(StrictModel):
         return self
 
 
+class DegeneracyConfig(StrictModel):
+    """The covariance of the result and the directions the fit does not constrain."""
+
+    action: Literal["refuse", "flag", "off"] = "refuse"
+    """A weak direction: `refuse` (RegistrationFailed, exit 4, naming the direction), `flag`
+    (accept, verdict `accepted_flagged` in registration.json), `off` (no covariance)."""
+    max_sigma: float = Field(default=0.5, gt=0)
+    """Largest σ of any direction (translation, and rotation and scale as displacements at
+    the source's radius of gyration), in fine resolutions."""
+    min_information_ratio: float = Field(default=0.02, gt=0, lt=1)
+    """A direction whose information (eigenvalue, rotation and scale as lengths at the
+    source's radius of gyration) is below this share of the strongest is unobservable,
+    whatever its σ (planes that run along it: a corridor)."""
+    noise_floor: float = Field(default=0.25, ge=0)
+    """The per-point residual σ is never taken below this, in fine resolutions (the sampling
+    and normals of two clouds never agree better)."""
+    correlation_length: float = Field(default=3.0, gt=0)
+    """Residuals of source points within this distance of each other (fine resolutions, the
+    normal radius) count as one measurement."""
+    normal_radius: float = Field(default=3.0, gt=0)
+    """Target normal-estimation radius of the cost, in fine resolutions."""
+
+
 class ChecksConfig(StrictModel):
     """When a result is refused (RegistrationFailed)."""
 
@@ -143,6 +166,17 @@ class ChecksConfig(StrictModel):
     """Inlier distance of the winner-versus-rival comparison, in fine resolutions."""
     max_fine_scale_change: float = Field(default=1.5, gt=1)
     """Refuse when the fine chain changes the coarse scale by more than this factor."""
+    rival_shift: float = Field(default=4.0, gt=0)
+    """A rival that ends this far from the winner (fine resolutions, at the source's centre)
+    ends elsewhere even when turned and scaled alike (a slide along repeated structure)."""
+    slide_restarts: bool = True
+    """Also restart from the winner slid along the weak directions and the principal axes of
+    the target by the periods of its repeated structure (rooms or bays in a row)."""
+    slide_share: float = Field(default=0.6, gt=0, le=1)
+    """A slide is tried when the source, slid by it, lies on the target at least this share
+    as well as at the winner (a peak of the overlap profile along the axis)."""
+    degeneracy: DegeneracyConfig = Field(default_factory=DegeneracyConfig)
+    """The covariance and the weak-direction check."""
 
 
 def _coarse_validator(value: Any, handler: Any) -> Any:

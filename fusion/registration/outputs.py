@@ -11,12 +11,17 @@ from fusion.atomic import atomic_path, write_json_atomic
 from fusion.registration.run import RegistrationOutcome
 from fusion.types import Cloud
 
+_SHARED = ("covariance", "sigma", "degeneracy")
+"""Diagnostics that registration.json carries at its top level (the schema shared with the
+report): the pose covariance, the per-component σ and the degeneracy verdict."""
+
 
 def registration_report(
     outcome: RegistrationOutcome, *, source: str, target: str
 ) -> dict[str, Any]:
     """The JSON-ready report: T_target_source as a 4×4 and as scale/rotation/translation,
-    fitness, inlier RMSE, per-step times and iterations, preprocessing figures."""
+    fitness, inlier RMSE, per-step times and iterations, preprocessing figures, and (unless
+    the degeneracy check is off) ``covariance``, ``sigma`` and ``degeneracy``."""
     res = outcome.result
     return {
         "source": source,
@@ -32,7 +37,8 @@ def registration_report(
         "runtime_s": res.runtime_s,
         "steps": outcome.steps,
         "preprocess": outcome.preprocess,
-        "diagnostics": {k: v for k, v in res.diagnostics.items() if k != "steps"},
+        **{k: res.diagnostics[k] for k in _SHARED if k in res.diagnostics},
+        "diagnostics": {k: v for k, v in res.diagnostics.items() if k not in ("steps", *_SHARED)},
     }
 
 

@@ -22,6 +22,7 @@ from fusion.registration.base import build_registrator
 from fusion.registration.challenge import Challenge, challenge
 from fusion.registration.checks import check_result
 from fusion.registration.config import HintsConfig, RegistrationConfig, RoiConfig
+from fusion.registration.degeneracy import PoseCovariance, degeneracy_report, pose_covariance
 from fusion.registration.prepared import (
     _COUNT_SAMPLE,
     Prepared,
@@ -49,6 +50,8 @@ class RegistrationOutcome:
             (inf beyond the inlier distance × 4).
         resolution: the fine resolution in target units (distances in configs are multiples).
         preprocess: per-cloud preprocessing figures.
+        covariance: the pose covariance and weak directions (target frame); None when the
+            check is off.
     """
 
     result: RegistrationResult
@@ -56,6 +59,7 @@ class RegistrationOutcome:
     residuals: F64 = field(default_factory=lambda: np.empty(0))
     resolution: float = 0.0
     preprocess: dict[str, Any] = field(default_factory=dict)
+    covariance: PoseCovariance | None = None
 
 
 def crop_roi(xyz: F64, roi: RoiConfig) -> F64:
@@ -149,6 +153,44 @@ def focus_target(
     prep.steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
 
 
+def scale_estimated(cfg: RegistrationConfig) -> bool:
+    """Whether any step solves for the scale (a coarse step, a fine step with ``with_scale``
+    or a CPD); otherwise the hint's scale is kept and the covariance has 6 parameters."""
+    if cfg.coarse is not None:
+        return True
+    scale_free = {"cpd", "cpd_probreg"}
+    return any(
+        f.type in scale_free or bool(f.model_dump().get("with_scale", False)) for f in cfg.fine
+    )
+
+
+def covariance_of(
+    prep: Prepared, T: Sim3, cfg: RegistrationConfig, resolution: float
+) -> PoseCovariance | None:
+    """The covariance of ``T`` (centred frames) from the point-to-plane cost of every prepared
+    source point, with its pivot in the target frame; None when off or when too few points
+    lie on the target."""
+    deg = cfg.checks.degeneracy
+    if deg.action == "off":
+        return None
+    normals = prep.pt.normals(deg.normal_radius * resolution)
+    try:
+        cov = pose_covariance(
+            T.apply(prep.ps.xyz),
+            prep.pt.xyz,
+            normals,
+            prep.pt.tree,
+            resolution=resolution,
+            inlier_distance=cfg.checks.inlier_distance * resolution,
+            with_scale=scale_estimated(cfg),
+            cfg=deg,
+        )
+    except ValueError:  # the fitness check refuses such a result
+        return None
+    cov.pivot = prep.to_target.inverse().apply(cov.pivot)
+    return cov
+
+
 def finish(
     prep: Prepared,
     T: Sim3,
@@ -157,10 +199,12 @@ def finish(
     cfg: RegistrationConfig,
     runtime_s: float,
 ) -> RegistrationOutcome:
-    """Score the final ``T`` (centred frames) on every prepared source point, pack the result
-    with its diagnostics, and check it (RegistrationFailed when a check fails)."""
+    """Score the final ``T`` (centred frames) on every prepared source point, estimate its
+    covariance, pack the result with its diagnostics, and check it (RegistrationFailed when a
+    check fails)."""
     ps, pt, steps = prep.ps, prep.pt, prep.steps
     fitness, rmse, residuals, resolution = fitness_of(ps, pt, T, cfg)
+    cov = covariance_of(prep, T, cfg, resolution)
     diagnostics: dict[str, Any] = {
         "steps": steps,
         "resolution": resolution,
@@ -170,6 +214,7 @@ def finish(
         "restart": challenged.restart,
         "source_points_used": len(ps.xyz),
         "target_points_used": len(pt.xyz),
+        **degeneracy_report(cov, cfg.checks.degeneracy),
     }
     result = RegistrationResult(
         T_target_source=prep.uncentred(T),
@@ -185,7 +230,7 @@ def finish(
         name: {"points": c.points_in, "spacing": c.spacing, "voxel": c.voxel, "kept": len(c.xyz)}
         for name, c in (("source", ps), ("target", pt))
     }
-    return RegistrationOutcome(result, steps, residuals, resolution, prep_figures)
+    return RegistrationOutcome(result, steps, residuals, resolution, prep_figures, cov)
 
 
 def register_clouds(
