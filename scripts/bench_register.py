@@ -30,6 +30,10 @@ from _bench_common import REPO, print_table, run_measured, write_json
 from _register_pairs import errors, load_scene, make_pair
 
 METHODS_ALL = ["fusion_default", "open3d_baseline"]
+"""open3d_baseline is the naive baseline (one scale guess from the RMS radii, rigid RANSAC)."""
+PEERS = ["open3d_peer", "open3d_true_scale"]
+"""Fair peers: (a) Open3D over the same scale hypotheses with a similarity RANSAC and scaled
+ICP, (b) the same given the true scale (an upper bound)."""
 METHODS_SUBSET = ["fusion_p2p_gicp", "fusion_fgr", "fusion_p2p_cpd", "fusion_small_gicp"]
 CHAINS: dict[str, dict[str, Any]] = {
     "fusion_default": {},
@@ -97,6 +101,84 @@ def open3d_baseline(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return D_t @ M @ N_s
 
 
+def open3d_peer(
+    source: np.ndarray, target: np.ndarray, scales: list[float] | None = None
+) -> tuple[np.ndarray, float]:
+    """Peer (a), what a competent Open3D user would write: for each scale hypothesis (fusion's
+    grid over 0.2–1.25 × the ratio of robust radii, or ``scales``) the source scaled about its
+    median, both clouds voxelised at the same physical voxel (0.16 × the scaled source's robust
+    radius), normals at 2.5 and FPFH at 5 voxels, RANSAC with the similarity estimator, then
+    scaled point-to-point ICP and point-to-plane ICP; the hypothesis with the best final
+    fitness wins. Returns the 4×4 and that fitness."""
+    import open3d as o3d
+
+    from fusion.registration.classical.ransac import scale_hypotheses
+    from fusion.registration.preprocess import robust_radius
+
+    reg = o3d.pipelines.registration
+    c_s, c_t = np.median(source, axis=0), np.median(target, axis=0)
+    r_s, r_t = robust_radius(source, c_s), robust_radius(target, c_t)
+    grid = scales or scale_hypotheses(r_t / r_s, 0.2, 1.25, 1.7)
+    best: tuple[float, np.ndarray] = (-1.0, np.eye(4))
+    for s in grid:
+        voxel = 0.16 * r_s * s
+        clouds = []
+        for x in ((source - c_s) * s, target - c_t):
+            p = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(voxel)
+            p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(2.5 * voxel, 30))
+            f = reg.compute_fpfh_feature(p, o3d.geometry.KDTreeSearchParamHybrid(5 * voxel, 100))
+            clouds.append((p, f))
+        (ps, fs), (pt, ft) = clouds
+        dist = 1.5 * voxel
+        ransac = reg.registration_ransac_based_on_feature_matching(
+            ps,
+            pt,
+            fs,
+            ft,
+            True,
+            dist,
+            reg.TransformationEstimationPointToPoint(True),
+            3,
+            [
+                reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                reg.CorrespondenceCheckerBasedOnDistance(dist),
+            ],
+            reg.RANSACConvergenceCriteria(100000, 0.999),
+        )
+        fine_voxel = voxel / 4
+        fs_, ft_ = ps.voxel_down_sample(fine_voxel), pt.voxel_down_sample(fine_voxel)
+        for q in (fs_, ft_):
+            q.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(3 * fine_voxel, 30))
+        icp = reg.registration_icp(
+            fs_,
+            ft_,
+            2 * voxel,
+            ransac.transformation,
+            reg.TransformationEstimationPointToPoint(True),
+            reg.ICPConvergenceCriteria(max_iteration=50),
+        )
+        icp = reg.registration_icp(
+            fs_,
+            ft_,
+            2 * fine_voxel,
+            icp.transformation,
+            reg.TransformationEstimationPointToPlane(),
+            reg.ICPConvergenceCriteria(max_iteration=30),
+        )
+        if icp.fitness > best[0]:
+            S = np.eye(4)
+            S[:3, :3] *= s
+            S[:3, 3] = -s * c_s
+            U = np.eye(4)
+            U[:3, 3] = c_t
+            best = (float(icp.fitness), U @ np.asarray(icp.transformation) @ S)
+    return best[1], best[0]
+
+
+PEER_MIN_FITNESS = 0.5
+"""Peers (a) and (b) refuse a result whose final ICP fitness is below this."""
+
+
 def probreg_global(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     """probreg rigid CPD with scale from the RMS-normalised clouds (≤ 2k points each). 4×4."""
     from probreg import cpd
@@ -144,25 +226,49 @@ def run_pair(pair_file: str, methods: list[str]) -> dict[str, Any]:
     for m in methods:
         t0 = time.perf_counter()
         refused = False
+        extra: dict[str, Any] = {}
         try:
             if m in CHAINS:
-                T = register_clouds(
+                outcome = register_clouds(
                     source, target, RegistrationConfig.model_validate(CHAINS[m])
-                ).result.T_target_source
+                )
+                T = outcome.result.T_target_source
+                extra = _covariance_record(outcome, T_true)
             elif m == "open3d_baseline":
                 T = Sim3.from_matrix(open3d_baseline(source, target))
+            elif m in ("open3d_peer", "open3d_true_scale"):
+                scales = [T_true.scale] if m == "open3d_true_scale" else None
+                M, fit = open3d_peer(source, target, scales)
+                if fit < PEER_MIN_FITNESS:
+                    raise RegistrationFailed(f"peer fitness {fit:.3f}")
+                T = Sim3.from_matrix(M)
             else:
                 T = Sim3.from_matrix(probreg_global(source, target))
             e = errors(T, T_true, source, size)
-        except RegistrationFailed:
+        except RegistrationFailed as exc:
             refused = True
+            extra = {"message": str(exc)[:400]}
             e = {"rot_deg": math.inf, "trans_rel": math.inf, "scale_rel": math.inf}
         except ValueError:  # a degenerate matrix from a baseline
             e = {"rot_deg": math.inf, "trans_rel": math.inf, "scale_rel": math.inf}
         dt = time.perf_counter() - t0
         ok = e["rot_deg"] < 1.0 and e["trans_rel"] < 0.01 and e["scale_rel"] < 0.01
-        out[m] = {**e, "time_s": dt, "success": ok, "refused": refused}
+        out[m] = {**e, "time_s": dt, "success": ok, "refused": refused, **extra}
     return out
+
+
+def _covariance_record(outcome: Any, T_true: Any) -> dict[str, Any]:
+    """The true error in the covariance's parameterisation over its reported σ, per
+    component (|error| / σ), and the verdict."""
+    from fusion.registration.degeneracy import pose_error
+
+    cov = outcome.covariance
+    if cov is None:
+        return {}
+    sd = np.sqrt(np.diag(cov.matrix))
+    err = pose_error(outcome.result.T_target_source, T_true, cov.pivot)[: len(sd)]
+    verdict = outcome.result.diagnostics["degeneracy"]["verdict"]
+    return {"z": (np.abs(err) / sd).tolist(), "verdict": verdict}
 
 
 def summarise(records: list[dict[str, Any]], method: str) -> dict[str, Any]:
@@ -170,11 +276,13 @@ def summarise(records: list[dict[str, Any]], method: str) -> dict[str, Any]:
     ok = [r for r in rows if r["success"]]
     med = lambda k: float(np.median([r[k] for r in ok])) if ok else math.nan  # noqa: E731
     times = [r["time_s"] for r in rows]
+    wrong = [r for r in rows if not r["success"] and not r["refused"]]
     return {
         "method": method,
         "pairs": len(rows),
         "success_pct": 100.0 * len(ok) / max(1, len(rows)),
         "refused_pct": 100.0 * sum(r["refused"] for r in rows) / max(1, len(rows)),
+        "wrong_pct": 100.0 * len(wrong) / max(1, len(rows)),
         "rot_deg_med": med("rot_deg"),
         "trans_pct_med": 100 * med("trans_rel"),
         "scale_pct_med": 100 * med("scale_rel"),
@@ -209,6 +317,104 @@ result['rot_deg'], result['scale_rel'], result['trans_m'] = errors(r.T_target_so
     return rows
 
 
+INTERIOR_KINDS = ["corridor", "corner", "wall_floor", "bays"]
+"""The degenerate or repetitive kinds, in turn; every third pair (and the rest) are rooms."""
+
+
+def run_worker(f: Path, methods: list[str]) -> dict[str, Any]:
+    """Every method on one pair file in a fresh process."""
+    proc = subprocess.run(
+        [sys.executable, __file__, "--worker", str(f), ",".join(methods)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        check=False,
+    )
+    line = [x for x in proc.stdout.splitlines() if x.startswith("@@")]
+    if not line:
+        raise RuntimeError(proc.stderr[-3000:])
+    return dict(json.loads(line[-1][2:]))
+
+
+def interiors_main(args: argparse.Namespace) -> None:
+    """The interiors set: ``args.interiors`` pairs, 22 of 62 degenerate or repetitive (kinds
+    in turn), the others rooms; fusion, the peers and the naive baseline on each."""
+    from fusion.synth.interiors import make_interior_pair
+
+    rng = np.random.default_rng(args.seed + 7)
+    pair_dir = args.out / "interior_pairs"
+    pair_dir.mkdir(parents=True, exist_ok=True)
+    n_degenerate = round(args.interiors * 22 / 62)
+    records = []
+    for i in range(args.interiors):
+        kind = INTERIOR_KINDS[i % 4] if i < n_degenerate else "room"
+        p = make_interior_pair(kind, rng)  # type: ignore[arg-type]
+        f = pair_dir / f"interior_{i:03d}.npz"
+        np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=p.size)
+        meta = {"pair": i, "kind": kind, "degenerate": p.degenerate, "overlap": p.overlap}
+        meta |= {"scale": p.T_target_source.scale, "source_points": len(p.source)}
+        methods = (
+            ["fusion_default", *PEERS, "open3d_baseline"] if i < args.peers else ["fusion_default"]
+        )
+        rec = {**meta, **run_worker(f, methods)}
+        records.append(rec)
+        d = rec["fusion_default"]
+        state = "ok" if d["success"] else ("refused" if d["refused"] else "WRONG")
+        print(
+            f"interior {i:3d} {kind:10s} s={meta['scale']:.3g}: fusion {state} "
+            f"{d['time_s']:.1f} s {d.get('message', '')[:160]}",
+            flush=True,
+        )
+    tables = interior_tables(records)
+    write_json(args.out / "bench_register_interiors.json", {"pairs": records, "tables": tables})
+
+
+def interior_tables(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per method: success / refused / wrong-accepted on the structured and degenerate pairs,
+    refusals naming a weak direction or a rival, and fusion's covariance calibration."""
+    cols = [
+        ("method", "method", ""),
+        ("pairs", "pairs", "d"),
+        ("success_pct", "success %", ".1f"),
+        ("refused_pct", "refused %", ".1f"),
+        ("wrong_pct", "wrong-accepted %", ".1f"),
+        ("time_med_s", "time med s", ".2f"),
+    ]
+    tables: dict[str, Any] = {}
+    for name, sel in (
+        ("interiors, all", records),
+        ("interiors, structured", [r for r in records if not r["degenerate"]]),
+        ("interiors, degenerate or repetitive", [r for r in records if r["degenerate"]]),
+    ):
+        methods = sorted({m for r in sel for m in r if isinstance(r[m], dict)})
+        tables[name] = [summarise(sel, m) for m in methods]
+        print(f"\n{name}:")
+        print_table(tables[name], cols)
+    deg = [r["fusion_default"] for r in records if r["degenerate"]]
+    named = [
+        r
+        for r in deg
+        if r["refused"]
+        and ("not constrained" in r.get("message", "") or "ambiguous" in r.get("message", ""))
+    ]
+    accepted = [r["fusion_default"] for r in records if not r["fusion_default"]["refused"]]
+    z = np.array([r["z"] for r in accepted if "z" in r and len(r["z"]) == 7])
+    within = (100.0 * (z <= 3.0).mean(axis=0)).round(1).tolist() if len(z) else []
+    tables["fusion degenerate refused naming a direction or rival %"] = (
+        100.0 * len(named) / max(1, len(deg))
+    )
+    tables["fusion accepted: true error within 3 sigma %, per component"] = within
+    print(
+        f"\nfusion: degenerate pairs refused naming a weak direction or a rival: "
+        f"{len(named)}/{len(deg)}"
+    )
+    print(
+        f"fusion: accepted pairs {len(z)}, true error within 3σ per component "
+        f"[rx ry rz tx ty tz log s] %: {within}"
+    )
+    return tables
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -217,6 +423,17 @@ def main() -> None:
         "--pairs", type=int, default=50, help="100k/500k pairs (every method of METHODS_ALL)"
     )
     ap.add_argument("--subset", type=int, default=10, help="pairs that also run the other chains")
+    ap.add_argument(
+        "--peers", type=int, default=1000, help="pairs that also run the fair Open3D peers"
+    )
+    ap.add_argument(
+        "--set",
+        choices=["statue", "interiors"],
+        default="statue",
+        help="statue: the scene's 100k/500k pairs and density sweep; interiors: the "
+        "building-interior set (fusion.synth.interiors)",
+    )
+    ap.add_argument("--interiors", type=int, default=62, help="interior pairs (a third degenerate)")
     ap.add_argument("--probreg", type=int, default=6, help="pairs that also run probreg CPD (slow)")
     ap.add_argument("--density", type=int, default=12, help="density-sweep pairs (0.1–10)")
     ap.add_argument("--scene", type=Path, default=Path("bench_out/register_scene"))
@@ -229,6 +446,9 @@ def main() -> None:
         help="reuse the pair files of an earlier run with the same --pairs/--density/--seed",
     )
     args = ap.parse_args()
+    if args.set == "interiors":
+        interiors_main(args)
+        return
     if not (args.scene / "truth.json").exists():
         from fusion.synth import SceneSpec, generate_scene
 
@@ -301,6 +521,8 @@ def main() -> None:
         # Whichever method runs first in a fresh process pays for growing its memory (some
         # 0.05–0.1 s here): fusion and the baseline take turns at going first.
         methods = list(METHODS_ALL) if i % 2 == 0 else list(reversed(METHODS_ALL))
+        if i < args.peers:
+            methods += PEERS
         if not sweep and i < args.subset:
             methods += METHODS_SUBSET
         if not sweep and i < args.probreg:
@@ -308,17 +530,7 @@ def main() -> None:
         jobs.append((f, methods, meta))
     records = []
     for f, methods, meta in jobs:
-        proc = subprocess.run(
-            [sys.executable, __file__, "--worker", str(f), ",".join(methods)],
-            capture_output=True,
-            text=True,
-            cwd=REPO,
-            check=False,
-        )
-        line = [x for x in proc.stdout.splitlines() if x.startswith("@@")]
-        if not line:
-            raise RuntimeError(proc.stderr[-3000:])
-        rec = {**meta, **json.loads(line[-1][2:])}
+        rec = {**meta, **run_worker(f, methods)}
         records.append(rec)
         d, b = rec["fusion_default"], rec["open3d_baseline"]
         print(
@@ -334,6 +546,7 @@ def main() -> None:
         ("pairs", "pairs", "d"),
         ("success_pct", "success %", ".1f"),
         ("refused_pct", "refused %", ".1f"),
+        ("wrong_pct", "wrong-accepted %", ".1f"),
         ("rot_deg_med", "rot° med", ".4f"),
         ("trans_pct_med", "trans % med", ".4f"),
         ("scale_pct_med", "scale % med", ".4f"),

@@ -1,7 +1,8 @@
 """The challenge step: the fine chain's result against rival alignments.
 
-Rivals are the coarse step's runner-ups and turns of the winner about the source's principal
-axes (the alignments a near-symmetric object confuses with the right one). Each is refined
+Rivals are the coarse step's runner-ups, turns of the winner about the source's principal
+axes (the alignments a near-symmetric object confuses with the right one) and slides of the
+winner by the periods of repeated structure (rooms or bays in a row). Each is refined
 quickly on a subset; a rival that fits better takes over, and the best rival that ends
 elsewhere is refined fully and compared by the structure-weighted fitness. What it finds goes
 into the ``restart`` record that the checks judge (an ambiguous alignment is refused).
@@ -27,7 +28,7 @@ from fusion.registration.prepared import (
     fitness_of,
     subset,
 )
-from fusion.registration.preprocess import nn_distances
+from fusion.registration.preprocess import nn_distances, subsample
 from fusion.types import F64, RegistrationResult, Sim3
 
 log = logging.getLogger(__name__)
@@ -100,17 +101,70 @@ def flips(source_in_target: F64, T: Sim3, angles_deg: list[float]) -> list[Sim3]
     return out
 
 
-def distinct(a: Sim3, b: Sim3) -> bool:
-    """Whether two alignments differ by more than 2° or 2 % in scale."""
-    return (a.inverse() @ b).rotation_angle_deg() > 2.0 or abs(np.log(a.scale / b.scale)) > 0.02
+def distinct(a: Sim3, b: Sim3, min_shift: float = np.inf) -> bool:
+    """Whether two alignments (centred frames) differ by more than 2°, 2 % in scale, or
+    ``min_shift`` (target units) at the source's centre."""
+    return (
+        (a.inverse() @ b).rotation_angle_deg() > 2.0
+        or abs(np.log(a.scale / b.scale)) > 0.02
+        or float(np.linalg.norm(a.t - b.t)) > min_shift
+    )
+
+
+def structure_axes(pt: PreparedCloud, radius: float) -> F64:
+    """(3, 3) the target's dominant surface-normal directions as columns (eigenvectors of the
+    normals' scatter, strongest first): the axes of a building's walls and floors."""
+    n = pt.normals(radius)
+    lam, V = np.linalg.eigh(n.T @ n)
+    return np.asarray(V[:, np.argsort(-lam)])
+
+
+def slide_profile(moved: F64, pt: PreparedCloud, axis: F64, lags: F64, reach: float) -> F64:
+    """(K,) share of the mapped source points ``moved`` within ``reach`` of the target when
+    slid by each of ``lags`` (target units) along ``axis``."""
+    shifted = (moved[None, :, :] + lags[:, None, None] * axis[None, None, :]).reshape(-1, 3)
+    near = np.isfinite(nn_distances(shifted, pt.tree, reach)).reshape(len(lags), -1)
+    return np.asarray(near.mean(axis=1))
+
+
+def slides(
+    ps_sub: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, resolution: float
+) -> list[Sim3]:
+    """``T`` slid along each structure axis of the target by the periods of its repeated
+    structure: the peaks of the overlap profile (:func:`slide_profile`) at least
+    ``checks.slide_share`` as high as at the winner and at least ``checks.rival_shift``
+    resolutions away (the two highest per axis)."""
+    moved = T.apply(subsample(ps_sub.xyz, 300, 0))
+    extent = float(np.max(np.ptp(moved, axis=0)))
+    step = resolution
+    lags = np.arange(-extent, extent + step, step)
+    reach = cfg.checks.inlier_distance * resolution
+    out = []
+    for axis in structure_axes(pt, 3.0 * resolution).T:
+        prof = slide_profile(moved, pt, axis, lags, reach)
+        at_zero = float(prof[np.argmin(np.abs(lags))])
+        peak = (prof >= np.roll(prof, 1)) & (prof >= np.roll(prof, -1))
+        peak &= (prof >= cfg.checks.slide_share * at_zero) & (
+            np.abs(lags) >= cfg.checks.rival_shift * resolution
+        )
+        for k in np.flatnonzero(peak)[np.argsort(-prof[peak])][:2]:
+            out.append(Sim3(1.0, np.eye(3), lags[k] * axis) @ T)
+    return out
 
 
 def rival_starts(
-    ps: PreparedCloud, T_best: Sim3, coarse: RegistrationResult | None, cfg: RegistrationConfig
+    ps: PreparedCloud,
+    pt: PreparedCloud,
+    T_best: Sim3,
+    coarse: RegistrationResult | None,
+    cfg: RegistrationConfig,
 ) -> list[Sim3]:
-    """The coarse step's distinct runner-ups (up to ``checks.restarts``) and the turns of the
-    winner about the source's principal axes (``checks.flip_restarts``)."""
+    """The coarse step's distinct runner-ups (up to ``checks.restarts``), the turns of the
+    winner about the source's principal axes (``checks.flip_restarts``) and its slides by the
+    periods of repeated structure (``checks.slide_restarts``)."""
     starts: list[Sim3] = []
+    if cfg.checks.slide_restarts:
+        starts += slides(ps, pt, T_best, cfg, max(pt.voxel, T_best.scale * ps.voxel))
     if coarse is not None:
         for alt in coarse.diagnostics.get("alternatives", [])[: cfg.checks.restarts]:
             starts.append(Sim3.from_matrix(np.asarray(alt["matrix"])))
@@ -214,19 +268,23 @@ def challenge(
     t0 = time.perf_counter()
     ps_sub = subset(prep.ps, cfg.checks.restart_points, seed)
     mine = Try(fitness_of(ps_sub, prep.pt, T, cfg)[0], T, start_scale)
-    tries = [mine, *restarts(ps_sub, prep.pt, T, rival_starts(prep.ps, T, coarse, cfg), cfg, seed)]
+    tries = [
+        mine,
+        *restarts(ps_sub, prep.pt, T, rival_starts(prep.ps, prep.pt, T, coarse, cfg), cfg, seed),
+    ]
     out = Challenge(T, start_scale)
     if len(tries) == 1:
         return out
     best = max(tries, key=lambda x: x.fitness)
-    if best is not mine and distinct(best.T, T):
+    shift = cfg.checks.rival_shift * max(prep.pt.voxel, T.scale * prep.ps.voxel)
+    if best is not mine and distinct(best.T, T, shift):
         # A restart won elsewhere: finish it with the rest of the chain. (One that ends where
         # the chain did only scores higher by the quick step's own criterion.)
         log.info("a restart fits better (%.3f > %.3f); taking it", best.fitness, mine.fitness)
         rest = cfg.model_copy(update={"fine": cfg.fine[1:]})
         out.T, _ = fine_chain(prep.ps, prep.pt, best.T, rest, seed)
         out.start_scale = best.start_scale
-    others = sorted((t for t in tries if distinct(t.T, out.T)), key=lambda x: -x.fitness)
+    others = sorted((t for t in tries if distinct(t.T, out.T, shift)), key=lambda x: -x.fitness)
     prep.steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
     if not others or others[0].fitness < cfg.checks.max_rival_fitness * best.fitness:
         return out
@@ -237,8 +295,9 @@ def challenge(
     )
     out.T, out.start_scale = winner.T, winner.start_scale
     prep.steps.append({"step": "rival refined", "time_s": time.perf_counter() - t0})
-    if distinct(loser.T, winner.T):
+    if distinct(loser.T, winner.T, shift):
         out.restart = {
+            "shift": float(np.linalg.norm(loser.T.t - winner.T.t)),
             "fitness": loser.fitness,
             "share": loser.fitness / max(winner.fitness, 1e-12),
             "rotation_deg": (loser.T.inverse() @ winner.T).rotation_angle_deg(),

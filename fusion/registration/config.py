@@ -117,7 +117,7 @@ class DegeneracyConfig(StrictModel):
     max_sigma: float = Field(default=0.5, gt=0)
     """Largest σ of any direction (translation, and rotation and scale as displacements at
     the source's radius of gyration), in fine resolutions."""
-    min_information_ratio: float = Field(default=0.02, gt=0, lt=1)
+    min_information_ratio: float = Field(default=0.003, gt=0, lt=1)
     """A direction whose information (eigenvalue, rotation and scale as lengths at the
     source's radius of gyration) is below this share of the strongest is unobservable,
     whatever its σ (planes that run along it: a corridor)."""
