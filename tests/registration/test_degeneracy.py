@@ -45,7 +45,13 @@ def test_a_corridor_is_refused_naming_its_axis() -> None:
 def test_flag_accepts_a_corridor_and_says_so() -> None:
     source, target, T_true, axis = _corridor_pair(2)
     cfg = RegistrationConfig.model_validate(
-        {"checks": {"degeneracy": {"action": "flag"}, "flip_restarts": False}}
+        {
+            "checks": {
+                "degeneracy": {"action": "flag"},
+                "flip_restarts": False,
+                "slide_restarts": False,
+            }
+        }
     )
     out = register_clouds(source, target, cfg)
     deg = out.result.diagnostics["degeneracy"]
@@ -89,3 +95,26 @@ def test_with_a_rigid_chain_from_a_hint_the_covariance_has_six_parameters() -> N
     out = register_clouds(pair.source, pair.target, cfg)
     assert np.asarray(out.result.diagnostics["covariance"]["matrix"]).shape == (6, 6)
     assert out.result.diagnostics["sigma"]["scale_pct"] is None
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_row_of_identical_bays_is_refused_or_resolved_never_wrong(seed: int) -> None:
+    from fusion.synth.interiors import make_interior_pair
+
+    p = make_interior_pair(
+        "bays",
+        np.random.default_rng(seed),
+        target_points=30000,
+        source_points=8000,
+        density_per_m2=1500.0,
+    )
+    try:
+        out = register_clouds(p.source, p.target)
+    except RegistrationFailed as exc:
+        assert "ambiguous" in str(exc) or "not constrained" in str(exc), str(exc)
+        return
+    T = out.result.T_target_source
+    c = p.source.mean(axis=0)
+    moved = float(np.linalg.norm(T.apply(c) - p.T_target_source.apply(c)))
+    assert (T.inverse() @ p.T_target_source).rotation_angle_deg() < 1.0
+    assert moved < 0.05, moved  # not slid by a bay
