@@ -44,6 +44,40 @@ CHAINS: dict[str, dict[str, Any]] = {
 }
 
 
+def _o3d_ransac(
+    xs: np.ndarray, xt: np.ndarray, voxel: float, *, normal_factor: float, with_scaling: bool
+) -> tuple[Any, Any, Any]:
+    """Both clouds voxelised at ``voxel``, normals at ``normal_factor`` and FPFH at 5 voxels,
+    then Open3D's feature RANSAC (rigid or similarity): (source, target, RANSAC result)."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    pcs = []
+    for x in (xs, xt):
+        p = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(voxel)
+        p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(normal_factor * voxel, 30))
+        f = reg.compute_fpfh_feature(p, o3d.geometry.KDTreeSearchParamHybrid(5 * voxel, 100))
+        pcs.append((p, f))
+    (ps, fs), (pt, ft) = pcs
+    dist = 1.5 * voxel
+    ransac = reg.registration_ransac_based_on_feature_matching(
+        ps,
+        pt,
+        fs,
+        ft,
+        True,
+        dist,
+        reg.TransformationEstimationPointToPoint(with_scaling),
+        3,
+        [
+            reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+            reg.CorrespondenceCheckerBasedOnDistance(dist),
+        ],
+        reg.RANSACConvergenceCriteria(100000, 0.999),
+    )
+    return ps, pt, ransac
+
+
 def open3d_baseline(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Scale normalised by RMS radius → FPFH + RANSAC → ICP with scaling (Open3D). 4×4."""
     import open3d as o3d
@@ -58,31 +92,7 @@ def open3d_baseline(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     xs, cs, rs = norm(source)
     xt, ct, rt = norm(target)
     voxel = 0.05
-    pcs = []
-    for x in (xs, xt):
-        p = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(voxel)
-        p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
-        f = reg.compute_fpfh_feature(
-            p, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * voxel, max_nn=100)
-        )
-        pcs.append((p, f))
-    (ps, fs), (pt, ft) = pcs
-    dist = 1.5 * voxel
-    ransac = reg.registration_ransac_based_on_feature_matching(
-        ps,
-        pt,
-        fs,
-        ft,
-        True,
-        dist,
-        reg.TransformationEstimationPointToPoint(False),
-        3,
-        [
-            reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-            reg.CorrespondenceCheckerBasedOnDistance(dist),
-        ],
-        reg.RANSACConvergenceCriteria(100000, 0.999),
-    )
+    ps, pt, ransac = _o3d_ransac(xs, xt, voxel, normal_factor=2.0, with_scaling=False)
     icp = reg.registration_icp(
         ps,
         pt,
@@ -122,28 +132,8 @@ def open3d_peer(
     best: tuple[float, np.ndarray] = (-1.0, np.eye(4))
     for s in grid:
         voxel = 0.16 * r_s * s
-        clouds = []
-        for x in ((source - c_s) * s, target - c_t):
-            p = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(voxel)
-            p.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(2.5 * voxel, 30))
-            f = reg.compute_fpfh_feature(p, o3d.geometry.KDTreeSearchParamHybrid(5 * voxel, 100))
-            clouds.append((p, f))
-        (ps, fs), (pt, ft) = clouds
-        dist = 1.5 * voxel
-        ransac = reg.registration_ransac_based_on_feature_matching(
-            ps,
-            pt,
-            fs,
-            ft,
-            True,
-            dist,
-            reg.TransformationEstimationPointToPoint(True),
-            3,
-            [
-                reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
-                reg.CorrespondenceCheckerBasedOnDistance(dist),
-            ],
-            reg.RANSACConvergenceCriteria(100000, 0.999),
+        ps, pt, ransac = _o3d_ransac(
+            (source - c_s) * s, target - c_t, voxel, normal_factor=2.5, with_scaling=True
         )
         fine_voxel = voxel / 4
         fs_, ft_ = ps.voxel_down_sample(fine_voxel), pt.voxel_down_sample(fine_voxel)
