@@ -15,11 +15,23 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from fusion.atomic import write_json_atomic
 from fusion.cli_options import add_config_options, build_model
 from fusion.cli_stages import COMMANDS
-from fusion.config import ExecutorConfig, RunConfig
+from fusion.config import ExecutorConfig, RunConfig, load_yaml, model_help
 from fusion.errors import EXIT_CODES, ConfigError, FusionError
-from fusion.pipeline import STAGES
+from fusion.io.tools import convert_cloud, describe_cloud
+from fusion.metrics.evaluate import evaluate, summary
+from fusion.pipeline import STAGES, execute, load_plan, resolved_yaml
+from fusion.progress import set_progress
+from fusion.registration.base import REGISTRATORS
+from fusion.registration.config import RegistrationConfig
+from fusion.report import ReportOptions, report_failed_run, report_run
+from fusion.report.make import options_of, report_stage_name
+from fusion.report.run import load_run
+from fusion.sfm import FramesOptions, SfmOptions, extract_frames, reconstruct
+from fusion.stages.metrics import MetricsConfig
+from fusion.synth import SceneSpec, generate_scene
 
 log = logging.getLogger("fusion")
 Handler = Callable[[argparse.Namespace], int]
@@ -37,9 +49,6 @@ def _err(text: str) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from fusion.pipeline import execute, load_plan
-    from fusion.report import report_failed_run
-
     overrides = list(args.set or [])
     if args.max_memory is not None:
         overrides.append(f"executor.max_memory={args.max_memory}")
@@ -60,12 +69,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_show(args: argparse.Namespace) -> int:
-    from fusion.pipeline import load_plan, resolved_yaml
-
     plan = load_plan(args.config, args.set or [])
     if args.docs:
-        from fusion.config import model_help
-
         for stage in plan.stages:
             _out(f"# stage {stage.name} (type {stage.cls.type_name}):")
             for line in model_help(stage.cls.Config, indent="#   "):
@@ -75,8 +80,6 @@ def _cmd_config_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_validate(args: argparse.Namespace) -> int:
-    from fusion.pipeline import load_plan
-
     plan = load_plan(args.config, args.set or [])
     names = ", ".join(f"{s.name} ({s.cls.type_name})" for s in plan.stages) or "no stages"
     _out(f"{args.config}: valid; stages: {names}")
@@ -87,10 +90,6 @@ def _cmd_config_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_stages(args: argparse.Namespace) -> int:
-    from fusion.config import model_help
-    from fusion.registration.base import REGISTRATORS
-    from fusion.registration.config import RegistrationConfig
-
     for name in [args.type] if args.type else STAGES.names():
         cls = STAGES.lookup(name)
         _out(f"{name}: {cls.summary}")
@@ -110,9 +109,6 @@ def _cmd_stages(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from fusion.config import load_yaml
-    from fusion.synth import SceneSpec, generate_scene
-
     data = load_yaml(args.scene) if args.scene else {}
     seed = {} if args.seed is None else {"seed": args.seed}
     spec = build_model(SceneSpec, seed, base=data, file=args.scene)
@@ -125,15 +121,11 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from fusion.io.tools import describe_cloud
-
     _out(json.dumps(describe_cloud(Path(args.file)), indent=2))
     return 0
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
-    from fusion.io.tools import convert_cloud
-
     _out(f"wrote {convert_cloud(Path(args.input), Path(args.output), args.chunk_points)}")
     return 0
 
@@ -158,8 +150,6 @@ def _cmd_stage(args: argparse.Namespace) -> int:
 
 
 def _cmd_frames(args: argparse.Namespace) -> int:
-    from fusion.sfm import FramesOptions, extract_frames
-
     opts = build_model(FramesOptions, args.generated.values(args).get("stage", {}), sets=args.set)
     out = extract_frames(Path(args.video), Path(args.out), opts, progress=not args.quiet)
     _out(f"wrote {len(out.frames)} frames ({out.summary['windows']} windows) to {out.out_dir}")
@@ -167,8 +157,6 @@ def _cmd_frames(args: argparse.Namespace) -> int:
 
 
 def _cmd_sfm(args: argparse.Namespace) -> int:
-    from fusion.sfm import SfmOptions, reconstruct
-
     given = args.generated.values(args)
     opts = build_model(SfmOptions, given.get("stage", {}), sets=args.set)
     seed = build_model(RunConfig, given.get("run", {})).seed
@@ -186,10 +174,6 @@ def _cmd_sfm(args: argparse.Namespace) -> int:
 
 
 def _cmd_metrics(args: argparse.Namespace) -> int:
-    from fusion.atomic import write_json_atomic
-    from fusion.metrics.evaluate import evaluate, summary
-    from fusion.stages.metrics import MetricsConfig
-
     given = args.generated.values(args)
     cfg = build_model(MetricsConfig, given.get("stage", {}), sets=args.set)
     run = build_model(RunConfig, given.get("run", {}))
@@ -209,10 +193,6 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from fusion.report import ReportOptions, report_run
-    from fusion.report.make import options_of, report_stage_name
-    from fusion.report.run import load_run
-
     run_dir = Path(args.run_dir)
     if not (run_dir / "manifest.json").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no manifest.json)")
@@ -401,8 +381,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _configure_logging(args: argparse.Namespace) -> None:
-    from fusion.progress import set_progress
-
     quiet = logging.WARNING if args.quiet else logging.INFO
     level = logging.DEBUG if args.verbose or args.debug else quiet
     logging.basicConfig(

@@ -7,11 +7,24 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
+import numpy as np
 from pydantic import Field
 
 from fusion.atomic import write_json_atomic
+from fusion.clip.frames import load_cameras, load_transform
 from fusion.config import ExecutorConfig, StageConfig, StrictModel
+from fusion.errors import InputError
+from fusion.fuse import (
+    PointWeight,
+    ProjectionOptions,
+    Source,
+    colour_voxels,
+    fuse_files,
+    write_fused,
+)
+from fusion.fuse.voxel import redundant_voxels, select_voxels
 from fusion.memory import MemoryPlan, cloud_points, executor_for, plan_for
+from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 
 
@@ -107,10 +120,6 @@ class FuseStage(Stage):
 
     def run(self, ctx: StageContext) -> StageResult:
         """Fuse, colour, write fused.<fmt> and fuse.json."""
-        from fusion.clip.frames import load_cameras, load_transform
-        from fusion.errors import InputError
-        from fusion.fuse import ProjectionOptions, Source, colour_voxels, fuse_files, write_fused
-        from fusion.parallel import make_executor
 
         cfg = ctx.config
         assert isinstance(cfg, FuseConfig)
@@ -154,8 +163,6 @@ class FuseStage(Stage):
         )
         dropped = 0
         if cfg.photo_redundant_m is not None:
-            from fusion.fuse.voxel import redundant_voxels, select_voxels
-
             keep = ~redundant_voxels(result.voxels, cfg.photo_redundant_m)
             dropped = int((~keep).sum())
             result.voxels = select_voxels(result.voxels, keep)
@@ -175,8 +182,6 @@ class FuseStage(Stage):
 
 
 def _pw(cfg: PointWeightConfig | None) -> Any:
-    from fusion.fuse import PointWeight
-
     if cfg is None:
         return None
     return PointWeight(cfg.mode, cfg.attribute, cfg.scale, cfg.origin)
@@ -184,8 +189,6 @@ def _pw(cfg: PointWeightConfig | None) -> Any:
 
 def fuse_summary(result: Any, colour_source: Any) -> dict[str, Any]:
     """JSON-ready figures of a fusion: points in, voxels out, per-source and colour counts."""
-    import numpy as np
-
     v = result.voxels
     return {
         "points_in": dict(zip([s.name for s in result.sources], result.points_in, strict=True)),

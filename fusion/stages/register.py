@@ -10,6 +10,9 @@ from pydantic import Field
 from fusion.config import StageConfig
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 from fusion.registration.config import RegistrationConfig
+from fusion.registration.outputs import write_outputs
+from fusion.registration.reading import read_points
+from fusion.registration.run import register_clouds
 
 
 class RegisterConfig(StageConfig, RegistrationConfig):
@@ -33,9 +36,6 @@ class RegisterStage(Stage):
 
     def run(self, ctx: StageContext) -> StageResult:
         """Read both clouds (LAS streamed and subsampled), register, check, write outputs."""
-        from fusion.registration.outputs import write_outputs
-        from fusion.registration.reading import read_points
-        from fusion.registration.run import register_clouds
 
         cfg = ctx.config
         assert isinstance(cfg, RegisterConfig)
