@@ -109,7 +109,7 @@ def collect(
     if shown is not None and len(shown.cloud):
         _cloud_sections(rep, shown, summary.origin)
     _stage_figures(rep, run)
-    rep.details = _details(run)
+    rep.details = _details(run, writer)
     rep.config_text = json.dumps(run.manifest.get("config", {}), indent=2)
     return rep
 
@@ -191,7 +191,7 @@ def _raw(v: Any) -> str:
     return "–" if v is None else str(v)
 
 
-def _details(run: RunView) -> list[Table]:
+def _details(run: RunView, writer: str | None) -> list[Table]:
     m = run.manifest
     out = [
         Table(
@@ -201,7 +201,7 @@ def _details(run: RunView) -> list[Table]:
                 [
                     s.name,
                     s.type,
-                    s.status,
+                    "writing this report" if s.name == writer else s.status,
                     fmt.seconds(s.wall_s),
                     "–" if s.peak_rss_mb is None else f"{s.peak_rss_mb:.0f}",
                 ]

@@ -119,7 +119,7 @@ def test_pipeline_report_leads_with_the_answers_and_is_self_contained(report_htm
     assert order == sorted(order)
     assert "histogram of the wall directions" in text
     assert "running" not in _text_above_details(text)  # the report stage's run is complete
-    assert "r: complete" in text
+    assert "r: complete" in text and "writing this report" in text
     _assert_self_contained(text)
     assert report_html.stat().st_size <= 10_000_000
     md = report_html.with_name("report.md").read_text()
