@@ -72,6 +72,8 @@ def _at_most(pass_max: float, warn_max: float) -> AtMost:
 class QualityThresholds(StrictModel):
     """Thresholds of the report's quality check, one band per judged figure."""
 
+    frames_kept: AtLeast = Field(default_factory=lambda: _at_least(12, 3))
+    """Sharp, distinct frames the frames stage kept from the video (SfM needs at least 3)."""
     sfm_registered_share: AtLeast = Field(default_factory=lambda: _at_least(0.9, 0.5))
     """Share of the given images that Structure-from-Motion registered (0–1)."""
     sfm_reprojection_px: AtMost = Field(default_factory=lambda: _at_most(1.0, 2.0))

@@ -93,8 +93,7 @@ def _frames(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
     kept = _num(s.metrics, "frames_written", "frames_kept")
     if kept is None:
         return [completed("frames of the video", "written")]
-    status = "pass" if kept >= 3 else "fail"
-    return [Check("sharp frames kept", fmt.count(kept), "at least 3", status)]
+    return [judged("sharp frames kept", kept, th.frames_kept, fmt.count)]
 
 
 def _sfm(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:

@@ -107,3 +107,15 @@ def test_dense_row_judges_points_and_the_share_of_the_object_covered(tmp_path: P
     assert _check(few["dense"], "dense points")[0] == "fail"
     assert _check(few["dense"], "share of the object covered")[0] == "pass"
     assert "dense" not in _rows(tmp_path / "c", dense=False)
+
+
+def test_frames_row_judges_the_frames_kept() -> None:
+    from fusion.report.quality import CHECKERS
+    from fusion.report.run import RunView, StageView
+
+    def check(kept: int) -> tuple[str, str]:
+        s = StageView("frames", "frames", "ran", metrics={"frames_written": kept})
+        c = CHECKERS["frames"](s, RunView(Path("."), {"config": {}}, [s]), QualityThresholds())
+        return c[0].status, c[0].figure
+
+    assert check(24) == ("pass", "24") and check(5) == ("warn", "5") and check(2)[0] == "fail"
