@@ -23,10 +23,11 @@ table{border-collapse:collapse;margin:.4em 0;font-size:.9em}td,th{border:1px sol
 padding:.2em .5em;text-align:left;vertical-align:top}th{background:#f3f3f3}
 pre{margin:0;font-size:.85em;white-space:pre-wrap}img{max-width:100%;border:1px solid #eee}
 .first{display:grid;grid-template-columns:minmax(0,1.45fr) minmax(0,1fr);gap:1.2em}
-#quality-check{font-size:.82em;width:100%}#quality-check td{padding:.15em .4em}
+#quality-check{font-size:.82em;width:100%}#quality-check td{padding:.12em .4em}
+#quality-check tbody.stage{border-top:2px solid #bbb}
 .kv{font-size:.82em;width:100%}.kv th{width:8.5em}.kv td{white-space:pre-line}
 .badge{display:inline-block;padding:.05em .5em;border-radius:.3em;font-weight:600;
-font-size:.85em;text-transform:uppercase}
+font-size:.85em;text-transform:uppercase;white-space:nowrap}
 .s-pass{background:#dafbe1;color:#116329}.s-warn{background:#fff1b8;color:#7a5200}
 .s-fail{background:#ffdcd7;color:#a40e26}.s-not-run{background:#eee;color:#555}
 .line{display:flex;gap:.4em;align-items:baseline}.dot{flex:none;width:.6em;height:.6em;
@@ -84,32 +85,36 @@ def _figure(f: Figure, extra_class: str = "") -> str:
     )
 
 
-def _lines(row: StageCheck, attr: str) -> str:
-    parts = []
-    for c in row.checks:
+def _stage_group(r: StageCheck) -> str:
+    """One stage's rows: its name and status spanning one row per judged figure."""
+    kind = f"<br><small>{_e(r.type)}</small>" if r.type != r.stage else ""
+    span = max(len(r.checks), 1)
+    head = (
+        f"<td rowspan='{span}'>{_e(r.stage)}{kind}</td><td rowspan='{span}'>"
+        f"<span class='badge {_cls(r.status)}'>{_e(r.status)}</span></td>"
+    )
+    rows = []
+    for i, c in enumerate(r.checks):
         dot = f"<span class='dot {_cls(c.status)}' title='{_e(c.status)}'></span>"
-        text = _e(getattr(c, attr))
-        parts.append(f"<div class='line'>{dot if attr == 'label' else ''}<span>{text}</span></div>")
-    return "".join(parts)
+        rows.append(
+            f"<tr>{head if i == 0 else ''}<td><div class='line'>{dot}<span>{_e(c.label)}"
+            f"</span></div></td><td>{_e(c.figure)}</td><td>{_e(c.threshold)}</td></tr>"
+        )
+    return (
+        f"<tbody class='stage' data-stage='{_e(r.stage)}' data-status='{_e(r.status)}'>"
+        + "".join(rows)
+        + "</tbody>"
+    )
 
 
 def quality_table(rows: list[StageCheck]) -> str:
-    """The quality-check table: one row per stage, one line per judged figure."""
-    out = [
+    """The quality-check table: one row group (``tbody``) per stage, one row per judged
+    figure, so that each figure stands beside its threshold."""
+    head = (
         "<table id='quality-check'><thead><tr><th>stage</th><th>status</th><th>judged on</th>"
-        "<th>figure</th><th>threshold</th></tr></thead><tbody>"
-    ]
-    for r in rows:
-        kind = f"<br><small>{_e(r.type)}</small>" if r.type != r.stage else ""
-        out.append(
-            f"<tr data-stage='{_e(r.stage)}' data-status='{_e(r.status)}'>"
-            f"<td>{_e(r.stage)}{kind}</td>"
-            f"<td><span class='badge {_cls(r.status)}'>{_e(r.status)}</span></td>"
-            f"<td>{_lines(r, 'label')}</td><td>{_lines(r, 'figure')}</td>"
-            f"<td>{_lines(r, 'threshold')}</td></tr>"
-        )
-    out.append("</tbody></table>")
-    return "".join(out)
+        "<th>figure</th><th>threshold</th></tr></thead>"
+    )
+    return head + "".join(_stage_group(r) for r in rows) + "</table>"
 
 
 def _first_screen(rep: Report) -> str:

@@ -308,7 +308,7 @@ def _metrics(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
                 "translation error vs truth",
                 _num(reg, "translation_rel"),
                 th.truth_translation_share,
-                lambda v: f"{fmt.share(v, 2)} of the object",
+                lambda v: fmt.share(v, 2),
                 f"{fmt.length_m(_num(reg, 'translation'))} "
                 f"({fmt.share(_num(reg, 'translation_rel'), 2)} of the object)",
             ),

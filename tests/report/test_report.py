@@ -174,11 +174,13 @@ def test_fusion_report_writes_a_failed_runs_report(tmp_path: Path) -> None:
     run = make_run(tmp_path, fail=("register", "RegistrationFailed", message))
     assert main(["report", str(run), "-q"]) == 0
     text = (run / "report" / "report.html").read_text()
-    row = re.search(r"<tr data-stage='register' data-status='fail'>.*?</tr>", text, flags=re.S)
+    row = re.search(
+        r"<tbody class='stage' data-stage='register' data-status='fail'>.*?</tbody>", text
+    )
     assert row is not None and message in row.group(0)
     assert "demo: failed at stage register (RegistrationFailed)" in text
-    assert "<tr data-stage='sfm' data-status='pass'>" in text  # what succeeded is reported
-    assert "<tr data-stage='fuse' data-status='not run'>" in text
+    assert "data-stage='sfm' data-status='pass'>" in text  # what succeeded is reported
+    assert "data-stage='fuse' data-status='not run'>" in text
     # Without a fused cloud, the report pictures the best cloud there is (none here).
     assert "No cloud to show." in text
     md = (run / "report" / "report.md").read_text()
@@ -335,7 +337,9 @@ def test_a_failed_run_gets_its_report_from_the_pipeline(tmp_path: Path) -> None:
     assert main(["run", str(tmp_path / "cfg.yaml"), "--out", str(run), "-q"]) == 4
     html_path = run / "report" / "report.html"
     by_pipeline = html_path.read_text()
-    row = re.search(r"<tr data-stage='align' data-status='fail'>.*?</tr>", by_pipeline, re.S)
+    row = re.search(
+        r"<tbody class='stage' data-stage='align' data-status='fail'>.*?</tbody>", by_pipeline
+    )
     assert row is not None and "found no wall surfaces" in row.group(0)
     assert "f: failed at stage align (AlignmentFailed)" in by_pipeline
     assert "noise.las: 3,000 points" in by_pipeline  # the summary lists the input
