@@ -132,21 +132,26 @@ def open3d_peer(
     best: tuple[float, np.ndarray] = (-1.0, np.eye(4))
     for s in grid:
         voxel = 0.16 * r_s * s
-        ps, pt, ransac = _o3d_ransac(
+        _, _, ransac = _o3d_ransac(
             (source - c_s) * s, target - c_t, voxel, normal_factor=2.5, with_scaling=True
         )
         fine_voxel = voxel / 4
-        fs_, ft_ = ps.voxel_down_sample(fine_voxel), pt.voxel_down_sample(fine_voxel)
+        fs_, ft_ = (
+            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(fine_voxel)
+            for x in ((source - c_s) * s, target - c_t)
+        )
         for q in (fs_, ft_):
             q.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(3 * fine_voxel, 30))
-        icp = reg.registration_icp(
-            fs_,
-            ft_,
-            2 * voxel,
-            ransac.transformation,
-            reg.TransformationEstimationPointToPoint(True),
-            reg.ICPConvergenceCriteria(max_iteration=50),
-        )
+        icp = ransac
+        for distance in (voxel, 2 * fine_voxel):  # scaled ICP, coarse then fine distance
+            icp = reg.registration_icp(
+                fs_,
+                ft_,
+                distance,
+                icp.transformation,
+                reg.TransformationEstimationPointToPoint(True),
+                reg.ICPConvergenceCriteria(max_iteration=30),
+            )
         icp = reg.registration_icp(
             fs_,
             ft_,
@@ -308,7 +313,7 @@ result['rot_deg'], result['scale_rel'], result['trans_m'] = errors(r.T_target_so
 
 
 INTERIOR_KINDS = ["corridor", "corner", "wall_floor", "bays"]
-"""The degenerate or repetitive kinds, in turn; every third pair (and the rest) are rooms."""
+"""The degenerate or repetitive kinds, in turn on every third pair; the others are rooms."""
 
 
 def run_worker(f: Path, methods: list[str]) -> dict[str, Any]:
@@ -327,17 +332,17 @@ def run_worker(f: Path, methods: list[str]) -> dict[str, Any]:
 
 
 def interiors_main(args: argparse.Namespace) -> None:
-    """The interiors set: ``args.interiors`` pairs, 22 of 62 degenerate or repetitive (kinds
-    in turn), the others rooms; fusion, the peers and the naive baseline on each."""
+    """The interiors set: ``args.interiors`` pairs, every third degenerate or repetitive (the
+    kinds in turn), the others rooms; fusion on each, the peers and the naive baseline on the
+    first ``args.peers``."""
     from fusion.synth.interiors import make_interior_pair
 
     rng = np.random.default_rng(args.seed + 7)
     pair_dir = args.out / "interior_pairs"
     pair_dir.mkdir(parents=True, exist_ok=True)
-    n_degenerate = round(args.interiors * 22 / 62)
     records = []
     for i in range(args.interiors):
-        kind = INTERIOR_KINDS[i % 4] if i < n_degenerate else "room"
+        kind = INTERIOR_KINDS[(i // 3) % 4] if i % 3 == 0 else "room"
         p = make_interior_pair(kind, rng)  # type: ignore[arg-type]
         f = pair_dir / f"interior_{i:03d}.npz"
         np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=p.size)
