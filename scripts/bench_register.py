@@ -117,9 +117,10 @@ def open3d_peer(
     """Peer (a), what a competent Open3D user would write: for each scale hypothesis (fusion's
     grid over 0.2–1.25 × the ratio of robust radii, or ``scales``) the source scaled about its
     median, both clouds voxelised at the same physical voxel (0.16 × the scaled source's robust
-    radius), normals at 2.5 and FPFH at 5 voxels, RANSAC with the similarity estimator, then
-    scaled point-to-point ICP and point-to-plane ICP; the hypothesis with the best final
-    fitness wins. Returns the 4×4 and that fitness."""
+    radius), normals at 2.5 and FPFH at 5 voxels, RANSAC with the similarity estimator and a
+    scaled ICP on the voxelised clouds; the hypothesis with the best fitness is refined at a
+    quarter of its voxel (scaled ICP, then point-to-plane). Returns the 4×4 and the final
+    fitness."""
     import open3d as o3d
 
     from fusion.registration.classical.ransac import scale_hypotheses
@@ -129,45 +130,48 @@ def open3d_peer(
     c_s, c_t = np.median(source, axis=0), np.median(target, axis=0)
     r_s, r_t = robust_radius(source, c_s), robust_radius(target, c_t)
     grid = scales or scale_hypotheses(r_t / r_s, 0.2, 1.25, 1.7)
-    best: tuple[float, np.ndarray] = (-1.0, np.eye(4))
+    scaled_icp = reg.TransformationEstimationPointToPoint(True)
+    best: tuple[float, float, np.ndarray] = (-1.0, 1.0, np.eye(4))
     for s in grid:
         voxel = 0.16 * r_s * s
-        _, _, ransac = _o3d_ransac(
+        ps, pt, ransac = _o3d_ransac(
             (source - c_s) * s, target - c_t, voxel, normal_factor=2.5, with_scaling=True
         )
-        fine_voxel = voxel / 4
-        fs_, ft_ = (
-            o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(fine_voxel)
-            for x in ((source - c_s) * s, target - c_t)
-        )
-        for q in (fs_, ft_):
-            q.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(3 * fine_voxel, 30))
-        icp = ransac
-        for distance in (voxel, 2 * fine_voxel):  # scaled ICP, coarse then fine distance
-            icp = reg.registration_icp(
-                fs_,
-                ft_,
-                distance,
-                icp.transformation,
-                reg.TransformationEstimationPointToPoint(True),
-                reg.ICPConvergenceCriteria(max_iteration=30),
-            )
         icp = reg.registration_icp(
-            fs_,
-            ft_,
-            2 * fine_voxel,
-            icp.transformation,
-            reg.TransformationEstimationPointToPlane(),
+            ps,
+            pt,
+            1.5 * voxel,
+            ransac.transformation,
+            scaled_icp,
             reg.ICPConvergenceCriteria(max_iteration=30),
         )
         if icp.fitness > best[0]:
-            S = np.eye(4)
-            S[:3, :3] *= s
-            S[:3, 3] = -s * c_s
-            U = np.eye(4)
-            U[:3, 3] = c_t
-            best = (float(icp.fitness), U @ np.asarray(icp.transformation) @ S)
-    return best[1], best[0]
+            best = (float(icp.fitness), s, np.asarray(icp.transformation))
+    _, s, M = best
+    fine_voxel = 0.04 * r_s * s
+    fs, ft = (
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(x)).voxel_down_sample(fine_voxel)
+        for x in ((source - c_s) * s, target - c_t)
+    )
+    for q in (fs, ft):
+        q.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(3 * fine_voxel, 30))
+    icp = reg.registration_icp(
+        fs, ft, 2 * fine_voxel, M, scaled_icp, reg.ICPConvergenceCriteria(max_iteration=30)
+    )
+    icp = reg.registration_icp(
+        fs,
+        ft,
+        2 * fine_voxel,
+        icp.transformation,
+        reg.TransformationEstimationPointToPlane(),
+        reg.ICPConvergenceCriteria(max_iteration=30),
+    )
+    S = np.eye(4)
+    S[:3, :3] *= s
+    S[:3, 3] = -s * c_s
+    U = np.eye(4)
+    U[:3, 3] = c_t
+    return U @ np.asarray(icp.transformation) @ S, float(icp.fitness)
 
 
 PEER_MIN_FITNESS = 0.5
@@ -343,7 +347,9 @@ def interiors_main(args: argparse.Namespace) -> None:
     records = []
     for i in range(args.interiors):
         kind = INTERIOR_KINDS[(i // 3) % 4] if i % 3 == 0 else "room"
-        p = make_interior_pair(kind, rng)  # type: ignore[arg-type]
+        p = make_interior_pair(  # type: ignore[arg-type]
+            kind, rng, target_points=args.interior_target_points, source_points=20_000
+        )
         f = pair_dir / f"interior_{i:03d}.npz"
         np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=p.size)
         meta = {"pair": i, "kind": kind, "degenerate": p.degenerate, "overlap": p.overlap}

@@ -4,6 +4,7 @@ counts, ``colour_source``, ``voxel_size_m``; the CRS of the inputs kept) or PLY,
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -12,6 +13,9 @@ from fusion.errors import InputError
 from fusion.fuse.voxel import FusedVoxels
 from fusion.resources import check_disk_space
 from fusion.types import Cloud
+
+REGISTRATION_VLR = ("fusion", 20)
+"""(user id, record id) of the VLR holding the registration's σ and verdict (JSON)."""
 
 COLOUR_NONE, COLOUR_OWN, COLOUR_NEAREST, COLOUR_PROJECTION = 0, 1, 2, 3
 """Values of the ``colour_source`` attribute."""
@@ -48,8 +52,12 @@ def write_fused(
     colour_source: NDArray[np.uint8] | None = None,
     crs: str | None = None,
     scale_m: float = 0.001,
+    registration: dict[str, Any] | None = None,
 ) -> Path:
     """Write the fused cloud to ``path`` (``.las``/``.laz`` in chunks, ``.ply`` whole).
+
+    ``registration``: the registration's ``sigma`` and ``degeneracy`` verdict (registration.json),
+    stored in a LAS VLR :data:`REGISTRATION_VLR` as JSON.
 
     Raises:
         InputError: an unsupported extension or an empty fused cloud.
@@ -74,9 +82,31 @@ def write_fused(
         )
     extra = {k: v.dtype for k, v in probe.attributes.items()}
     offset = np.floor(voxels.xyz.min(axis=0))
+    vlrs = [] if registration is None else [registration_vlr(registration)]
     with LasChunkWriter(
-        p, has_rgb=True, scale=(scale_m,) * 3, offset=offset, crs_wkt=crs, extra_dims=extra
+        p,
+        has_rgb=True,
+        scale=(scale_m,) * 3,
+        offset=offset,
+        crs_wkt=crs,
+        extra_dims=extra,
+        vlrs=vlrs,
     ) as writer:
         for s in range(0, len(voxels), _WRITE_CHUNK):
             writer.write(fused_cloud(voxels, names, colour_source, crs, slice(s, s + _WRITE_CHUNK)))
     return p
+
+
+def registration_vlr(registration: dict[str, Any]) -> Any:
+    """A laspy VLR holding ``registration`` (σ and verdict) as UTF-8 JSON."""
+    import json
+
+    import laspy
+
+    user_id, record_id = REGISTRATION_VLR
+    return laspy.VLR(
+        user_id=user_id,
+        record_id=record_id,
+        description="registration sigma",
+        record_data=json.dumps(registration).encode("utf-8"),
+    )

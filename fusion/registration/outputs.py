@@ -86,3 +86,15 @@ def residual_histogram(outcome: RegistrationOutcome, path: Path) -> Path:
         fig.savefig(tmp)
     plt.close(fig)
     return path
+
+
+def registration_uncertainty(path: Path) -> dict[str, Any] | None:
+    """The ``sigma`` and the degeneracy verdict of a registration.json (what the fused LAS
+    carries), or None when the file has none (a synthetic truth.json, an older file)."""
+    import json
+
+    data = json.loads(Path(path).read_text())
+    if not isinstance(data, dict) or "sigma" not in data:
+        return None
+    verdict = (data.get("degeneracy") or {}).get("verdict")
+    return {"sigma": data["sigma"], "verdict": verdict, "source": str(path)}

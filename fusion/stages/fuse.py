@@ -26,6 +26,7 @@ from fusion.fuse.voxel import redundant_voxels, select_voxels
 from fusion.memory import MemoryPlan, cloud_points, executor_for, plan_for
 from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
+from fusion.registration.outputs import registration_uncertainty
 
 
 class PointWeightConfig(StrictModel):
@@ -173,6 +174,7 @@ class FuseStage(Stage):
             ["lidar", "photo"],
             colour_source=colour_source,
             crs=result.crs,
+            registration=None if registration is None else registration_uncertainty(registration),
         )
         report = fuse_summary(result, colour_source)
         report["photo_redundant_dropped"] = dropped
