@@ -435,6 +435,9 @@ def main() -> None:
         "building-interior set (fusion.synth.interiors)",
     )
     ap.add_argument("--interiors", type=int, default=62, help="interior pairs (a third degenerate)")
+    ap.add_argument(
+        "--interior-target-points", type=int, default=60_000, help="points per interior target"
+    )
     ap.add_argument("--probreg", type=int, default=6, help="pairs that also run probreg CPD (slow)")
     ap.add_argument("--density", type=int, default=12, help="density-sweep pairs (0.1–10)")
     ap.add_argument("--scene", type=Path, default=Path("bench_out/register_scene"))
