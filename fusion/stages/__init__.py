@@ -2,6 +2,7 @@
 
 from fusion.stages import align_axes as _align_axes  # noqa: F401
 from fusion.stages import clip as _clip  # noqa: F401
+from fusion.stages import dense as _dense  # noqa: F401
 from fusion.stages import frames as _frames  # noqa: F401
 from fusion.stages import fuse as _fuse  # noqa: F401
 from fusion.stages import metrics as _metrics  # noqa: F401

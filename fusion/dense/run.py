@@ -1,0 +1,366 @@
+"""``run_dense``: an SfM folder → a dense coloured cloud with normals, in the SfM frame.
+
+Steps: check the SfM folder → undistort and resize the images → per reference image choose
+source views and depth ranges → depth maps (one task per image through the executor, each
+cached on disk) → geometric consistency and fusion → write ``dense_cloud.ply``,
+``cameras.json`` and ``dense_summary.json`` (each atomically).
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from fusion.atomic import write_json_atomic
+from fusion.config import ExecutorConfig
+from fusion.dense.cache import load_depth, save_depth, task_key
+from fusion.dense.fuse import ConsistencyParams, FusionView, fuse_depth_maps
+from fusion.dense.inputs import SfmScene, load_sfm, read_image
+from fusion.dense.options import DenseOptions
+from fusion.dense.stereo import StereoParams, StereoView, depth_normals, estimate_depth
+from fusion.dense.undistort import dense_size, undistort_resize
+from fusion.dense.views import (
+    SourceChoice,
+    depth_range,
+    dominant_plane,
+    plane_families,
+    select_sources,
+)
+from fusion.io import write_cloud
+from fusion.parallel import LocalExecutor, make_executor
+from fusion.progress import track
+from fusion.types import F64, Cloud
+
+log = logging.getLogger(__name__)
+
+CLOUD_NAME = "dense_cloud.ply"
+SUMMARY_NAME = "dense_summary.json"
+CAMERAS_NAME = "cameras.json"
+
+
+@dataclass
+class DenseResult:
+    """What :func:`run_dense` wrote.
+
+    Attributes:
+        out_dir: the output folder.
+        cloud: ``dense_cloud.ply`` (SfM frame).
+        cameras: ``cameras.json`` (the SfM's cameras, as the sfm stage writes them).
+        summary_path: ``dense_summary.json``.
+        depth_dir: the folder of per-image depth maps (the resume cache).
+        summary: the summary's content.
+    """
+
+    out_dir: Path
+    cloud: Path
+    cameras: Path
+    summary_path: Path
+    depth_dir: Path
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PreparedView:
+    """A view at the dense resolution: its undistorted image file and pinhole camera."""
+
+    image: Path
+    K: F64
+    R_cam_world: F64
+    t_cam_world: F64
+
+
+@dataclass
+class DepthTask:
+    """One reference image's depth map job (picklable: runs in a worker).
+
+    Attributes:
+        index: the reference view's index.
+        name: its image name.
+        key: the cache key (inputs and options the map depends on).
+        out: where the map is written.
+        views: the reference first, then its sources.
+        families: plane families (normal in the reference frame, offsets).
+        params: stereo parameters.
+        single_thread: run OpenCV single-threaded (one task per worker process).
+    """
+
+    index: int
+    name: str
+    key: str
+    out: Path
+    views: list[PreparedView]
+    families: list[tuple[F64, F64]]
+    params: StereoParams
+    single_thread: bool = False
+
+
+def stereo_params(options: DenseOptions) -> StereoParams:
+    """The stereo parameters of the options."""
+    return StereoParams(
+        num_depths=options.num_depths,
+        window_px=options.window_px | 1,
+        best_k=options.best_k,
+        levels=options.pyramid_levels,
+        refine_steps=options.refine_steps,
+        refine_passes=options.refine_passes,
+        max_cost=options.max_cost,
+    )
+
+
+def _grey(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise OSError(f"cannot read the undistorted image {path}")
+    return img.astype(np.float32) / np.float32(255.0)
+
+
+def compute_depth(task: DepthTask) -> dict[str, Any]:
+    """Estimate, and cache, one reference image's depth and normal maps; returns its stats."""
+    if task.single_thread:
+        cv2.setNumThreads(1)
+    t0 = time.perf_counter()
+    stereo = [StereoView(_grey(v.image), v.K, v.R_cam_world, v.t_cam_world) for v in task.views]
+    dm = estimate_depth(stereo[0], stereo[1:], task.families, task.params)
+    normal = depth_normals(dm.depth, task.views[0].K)
+    save_depth(task.out, task.key, dm.depth, dm.cost, normal)
+    return {
+        "name": task.name,
+        "valid_fraction": float((dm.depth > 0).mean()),
+        "time_s": time.perf_counter() - t0,
+        "cached": False,
+    }
+
+
+def prepare_images(
+    scene: SfmScene, options: DenseOptions, folder: Path, progress: bool = True
+) -> list[PreparedView]:
+    """Undistort and resize every view's image into ``folder`` (PNG, written atomically)."""
+    from fusion.atomic import atomic_path
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    views = track(scene.views, desc="undistort", unit="img") if progress else scene.views
+    for i, view in enumerate(views):
+        size = dense_size(view.width, view.height, options.max_image_size, options.downscale)
+        rgb, K = undistort_resize(
+            read_image(scene.image_path(i)), view.K, scene.distortion[i], size
+        )
+        path = folder / f"{i:05d}.png"
+        with atomic_path(path) as tmp:
+            if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
+                raise OSError(f"cannot write {tmp}")
+        out.append(PreparedView(path, K, view.R_cam_world, view.t_cam_world))
+    return out
+
+
+def plan_tasks(
+    scene: SfmScene, prepared: Sequence[PreparedView], options: DenseOptions, depth_dir: Path
+) -> tuple[list[DepthTask], list[SourceChoice]]:
+    """One task per reference image that has source views and sparse points to range on."""
+    params = stereo_params(options)
+    plane = dominant_plane(scene.points) if options.plane_families != "fronto" else None
+    tasks, choices = [], []
+    for i, view in enumerate(scene.views):
+        choice = select_sources(
+            scene, i, options.num_source_views, options.min_triangulation_angle_deg
+        )
+        choices.append(choice)
+        near_far = depth_range(scene, i, options.depth_margin)
+        if not choice.sources or near_far is None:
+            log.warning("%s: no source views or sparse points; no depth map", view.name)
+            continue
+        families = plane_families(
+            scene, i, near_far, options.num_depths, options.depth_margin, plane
+        )
+        views = [prepared[i]] + [prepared[j] for j in choice.sources]
+        key = task_key(
+            {
+                "params": params.__dict__,
+                "families": families,
+                "views": [(v.K, v.R_cam_world, v.t_cam_world) for v in views],
+                "images": [scene.views[j].name for j in (i, *choice.sources)],
+                "hash": [_file_digest(v.image) for v in views],
+            }
+        )
+        out = depth_dir / f"{i:05d}.npz"
+        tasks.append(DepthTask(i, view.name, key, out, views, families, params))
+    return tasks, choices
+
+
+def _file_digest(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def compute_depth_maps(
+    tasks: Sequence[DepthTask], executor: ExecutorConfig, progress: bool
+) -> list[dict[str, Any]]:
+    """Run the tasks whose cached map is missing or stale; stats of every task."""
+    stats: dict[int, dict[str, Any]] = {}
+    pending = []
+    for t in tasks:
+        if load_depth(t.out, t.key) is not None:
+            stats[t.index] = {"name": t.name, "cached": True}
+        else:
+            pending.append(t)
+    log.info("dense: %d depth maps to compute, %d cached", len(pending), len(stats))
+    if executor.type == "local" and executor.start_method == "auto":
+        # Workers run OpenCV, whose thread pool does not survive a fork of a process that
+        # has used it (the child can hang): start them from a fork server instead.
+        executor = executor.model_copy(update={"start_method": "forkserver"})
+    parallel = executor.type == "dask" or executor.workers > 1
+    # One local worker: the maps are computed in this process (no worker to start).
+    ex = make_executor(executor) if parallel else LocalExecutor(0)
+    for t in pending:
+        t.single_thread = parallel
+    try:
+        results = ex.map(compute_depth, pending, describe=lambda t: f"depth map of {t.name}")
+        it = track(results, desc="depth maps", total=len(pending), unit="img")
+        for t, s in zip(pending, it if progress else results):
+            stats[t.index] = s
+    finally:
+        ex.close()
+    return [stats[t.index] for t in tasks]
+
+
+def _fusion_views(
+    scene: SfmScene, prepared: Sequence[PreparedView], tasks: Sequence[DepthTask]
+) -> list[FusionView | None]:
+    views: list[FusionView | None] = [None] * len(scene.views)
+    for t in tasks:
+        loaded = load_depth(t.out, t.key)
+        if loaded is None:
+            raise OSError(f"depth map {t.out} vanished during the run")
+        depth, cost, normal = loaded
+        p = prepared[t.index]
+        rgb = read_image(p.image)
+        views[t.index] = FusionView(p.K, p.R_cam_world, p.t_cam_world, depth, normal, cost, rgb)
+    return views
+
+
+def consistency_params(options: DenseOptions) -> ConsistencyParams:
+    """The consistency bounds of the options."""
+    return ConsistencyParams(
+        options.min_consistent_views,
+        options.max_reprojection_error_px,
+        options.max_relative_depth_error,
+        options.max_normal_angle_deg,
+    )
+
+
+def run_dense(
+    sfm_dir: str | Path,
+    out_dir: str | Path,
+    options: DenseOptions | None = None,
+    *,
+    images_dir: str | Path | None = None,
+    executor: ExecutorConfig | None = None,
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+) -> DenseResult:
+    """Dense reconstruction of an SfM folder into ``out_dir``.
+
+    Args:
+        sfm_dir: the sfm stage's output (``sparse/``, ``cameras.json``), or its model folder.
+        out_dir: output folder (created; existing outputs are replaced atomically).
+        options: dense options (defaults when None).
+        images_dir: the images, when not where ``cameras.json`` says.
+        executor: where depth maps are computed (local processes by default).
+        cache_dir: the per-image depth maps (default ``out_dir/depth_maps``); maps made with
+            the same inputs and options are reused, so a killed run resumes.
+        progress: show progress bars.
+
+    Raises:
+        InputError: a bad SfM folder or images (see :func:`fusion.dense.inputs.load_sfm`).
+        MissingDependency: ``path: cuda`` without a CUDA build of pycolmap.
+    """
+    opts = options or DenseOptions()
+    t0 = time.perf_counter()
+    if opts.path == "cuda":
+        from fusion.dense.cuda import require_cuda_pycolmap
+
+        require_cuda_pycolmap()
+    scene = load_sfm(sfm_dir, images_dir)
+    out = Path(out_dir)
+    depth_dir = Path(cache_dir) if cache_dir is not None else out / "depth_maps"
+    depth_dir.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    if opts.path == "cuda":
+        from fusion.dense.cuda import run_cuda
+
+        cloud = run_cuda(scene, opts, depth_dir)
+        per_image: list[dict[str, Any]] = []
+        timings["cuda"] = time.perf_counter() - t0
+    else:
+        cloud, per_image = _run_cpu(scene, opts, depth_dir, executor, progress, timings)
+    return _write_outputs(scene, out, depth_dir, cloud, opts, per_image, timings, t0)
+
+
+def _run_cpu(
+    scene: SfmScene,
+    opts: DenseOptions,
+    depth_dir: Path,
+    executor: ExecutorConfig | None,
+    progress: bool,
+    timings: dict[str, float],
+) -> tuple[Cloud, list[dict[str, Any]]]:
+    t = time.perf_counter()
+    prepared = prepare_images(scene, opts, depth_dir / "images", progress)
+    tasks, choices = plan_tasks(scene, prepared, opts, depth_dir)
+    timings["prepare"] = time.perf_counter() - t
+    t = time.perf_counter()
+    stats = compute_depth_maps(tasks, executor or ExecutorConfig(), progress)
+    timings["depth_maps"] = time.perf_counter() - t
+    t = time.perf_counter()
+    views = _fusion_views(scene, prepared, tasks)
+    neighbours = [list(c.sources) for c in choices]
+    cloud = fuse_depth_maps(views, neighbours, consistency_params(opts))
+    timings["fusion"] = time.perf_counter() - t
+    for s, task in zip(stats, tasks):
+        c = choices[task.index]
+        s["sources"] = [scene.views[j].name for j in c.sources]
+        s["median_angles_deg"] = [round(a, 2) for a in c.median_angles_deg]
+    return cloud, stats
+
+
+def _write_outputs(
+    scene: SfmScene,
+    out: Path,
+    depth_dir: Path,
+    cloud: Cloud,
+    opts: DenseOptions,
+    per_image: list[dict[str, Any]],
+    timings: dict[str, float],
+    t0: float,
+) -> DenseResult:
+    from fusion.atomic import atomic_path
+
+    out.mkdir(parents=True, exist_ok=True)
+    cloud_path = write_cloud(out / CLOUD_NAME, cloud)
+    cameras = out / CAMERAS_NAME
+    with atomic_path(cameras) as tmp:
+        shutil.copyfile(scene.folder / CAMERAS_NAME, tmp)
+    summary = {
+        "path": opts.path,
+        "images": len(per_image) if opts.path == "cpu" else len(scene.views),
+        "images_registered": len(scene.views),
+        "points": len(cloud),
+        "time_s": time.perf_counter() - t0,
+        "timings_s": timings,
+        "frame": "sfm",
+        "sfm_dir": str(scene.folder),
+        "images_dir": str(scene.images_dir),
+        "options": opts.model_dump(mode="json"),
+        "per_image": per_image,
+    }
+    path = write_json_atomic(out / SUMMARY_NAME, summary)
+    return DenseResult(out, cloud_path, cameras, path, depth_dir, summary)
