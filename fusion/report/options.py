@@ -95,8 +95,9 @@ class QualityThresholds(StrictModel):
     """Inlier RMSE of the registration, in multiples of its fine resolution."""
     registration_sigma_translation_m: AtMost = Field(default_factory=lambda: _at_most(0.01, 0.05))
     """Largest standard deviation of the translation over the three axes, in metres."""
-    registration_sigma_rotation_deg: AtMost = Field(default_factory=lambda: _at_most(0.1, 0.5))
-    """Largest standard deviation of the rotation over the three axes, in degrees."""
+    registration_sigma_rotation_deg: AtMost = Field(default_factory=lambda: _at_most(0.5, 2.0))
+    """Largest standard deviation of the rotation over the three axes, in degrees (the bands
+    of the rotation error against the truth, which the σ predicts)."""
     registration_sigma_scale_pct: AtMost = Field(default_factory=lambda: _at_most(0.5, 2.0))
     """Standard deviation of the scale, in per cent."""
     registration_ambiguity_margin: AtLeast = Field(default_factory=lambda: _at_least(0.1, 0.05))

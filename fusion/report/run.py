@@ -101,10 +101,8 @@ class RunView:
         return f"incomplete: {', '.join(missing)} did not run"
 
     def total_s(self) -> float:
-        """The run's wall time: the manifest's, else the sum of the finished stages' times."""
-        wall = self.manifest.get("wall_s")
-        if isinstance(wall, (int, float)):
-            return float(wall)
+        """The time of the run's results: the sum of its finished stages' wall times (a
+        cached stage counts with the time it took when it ran)."""
         return float(sum(s.wall_s or 0.0 for s in self.stages))
 
 

@@ -116,7 +116,7 @@ def summarise(run: RunView, status: str) -> Summary:
     outputs = [file_facts(p) for _, p in _cloud_artefacts(run, source_stages=False)]
     rows = [["run", f"{run.name}: {status}"]]
     rows.append(["started", str(run.manifest.get("started", "–"))])
-    rows.append(["total time", fmt.seconds(run.total_s())])
+    rows.append(["total time (all stages)", fmt.seconds(run.total_s())])
     if inputs:
         rows.append(["inputs", "\n".join(f.words() for f in inputs)])
     for stage in dict.fromkeys(name for name, _ in generated):
