@@ -1,6 +1,9 @@
 """The ``fusion`` command: the only place that parses argv, prints, and maps errors to exit codes
 (:data:`fusion.errors.EXIT_CODES`); tracebacks only with ``--debug``. The stage commands' options
 are generated from the stages' config models (:mod:`fusion.cli_options`, :mod:`fusion.cli_stages`).
+
+Start-up stays short: a command imports what it runs inside its handler, and only the invoked
+command's options are generated (which imports that one stage's module).
 """
 
 from __future__ import annotations
@@ -15,23 +18,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from fusion.atomic import write_json_atomic
 from fusion.cli_options import add_config_options, build_model
 from fusion.cli_stages import COMMANDS
 from fusion.config import ExecutorConfig, RunConfig, load_yaml, model_help
 from fusion.errors import EXIT_CODES, ConfigError, FusionError
-from fusion.io.tools import convert_cloud, describe_cloud
-from fusion.metrics.evaluate import evaluate, summary
 from fusion.pipeline import STAGES, execute, load_plan, resolved_yaml
 from fusion.progress import set_progress
-from fusion.registration.base import REGISTRATORS
-from fusion.registration.config import RegistrationConfig
-from fusion.report import ReportOptions, report_failed_run, report_run
-from fusion.report.make import options_of, report_stage_name
-from fusion.report.run import load_run
-from fusion.sfm import FramesOptions, SfmOptions, extract_frames, reconstruct
-from fusion.stages.metrics import MetricsConfig
-from fusion.synth import SceneSpec, generate_scene
 
 log = logging.getLogger("fusion")
 Handler = Callable[[argparse.Namespace], int]
@@ -49,6 +41,8 @@ def _err(text: str) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from fusion.report import report_failed_run
+
     overrides = list(args.set or [])
     if args.max_memory is not None:
         overrides.append(f"executor.max_memory={args.max_memory}")
@@ -90,6 +84,9 @@ def _cmd_config_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_stages(args: argparse.Namespace) -> int:
+    from fusion.registration.base import REGISTRATORS
+    from fusion.registration.config import RegistrationConfig
+
     for name in [args.type] if args.type else STAGES.names():
         cls = STAGES.lookup(name)
         _out(f"{name}: {cls.summary}")
@@ -109,6 +106,8 @@ def _cmd_stages(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
+    from fusion.synth import SceneSpec, generate_scene
+
     data = load_yaml(args.scene) if args.scene else {}
     seed = {} if args.seed is None else {"seed": args.seed}
     spec = build_model(SceneSpec, seed, base=data, file=args.scene)
@@ -121,11 +120,15 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
+    from fusion.io.tools import describe_cloud
+
     _out(json.dumps(describe_cloud(Path(args.file)), indent=2))
     return 0
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
+    from fusion.io.tools import convert_cloud
+
     _out(f"wrote {convert_cloud(Path(args.input), Path(args.output), args.chunk_points)}")
     return 0
 
@@ -150,6 +153,8 @@ def _cmd_stage(args: argparse.Namespace) -> int:
 
 
 def _cmd_frames(args: argparse.Namespace) -> int:
+    from fusion.sfm import FramesOptions, extract_frames
+
     opts = build_model(FramesOptions, args.generated.values(args).get("stage", {}), sets=args.set)
     out = extract_frames(Path(args.video), Path(args.out), opts, progress=not args.quiet)
     _out(f"wrote {len(out.frames)} frames ({out.summary['windows']} windows) to {out.out_dir}")
@@ -157,6 +162,8 @@ def _cmd_frames(args: argparse.Namespace) -> int:
 
 
 def _cmd_sfm(args: argparse.Namespace) -> int:
+    from fusion.sfm import SfmOptions, reconstruct
+
     given = args.generated.values(args)
     opts = build_model(SfmOptions, given.get("stage", {}), sets=args.set)
     seed = build_model(RunConfig, given.get("run", {})).seed
@@ -174,6 +181,10 @@ def _cmd_sfm(args: argparse.Namespace) -> int:
 
 
 def _cmd_metrics(args: argparse.Namespace) -> int:
+    from fusion.atomic import write_json_atomic
+    from fusion.metrics.evaluate import evaluate, summary
+    from fusion.stages.metrics import MetricsConfig
+
     given = args.generated.values(args)
     cfg = build_model(MetricsConfig, given.get("stage", {}), sets=args.set)
     run = build_model(RunConfig, given.get("run", {}))
@@ -193,6 +204,10 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from fusion.report import ReportOptions, report_run
+    from fusion.report.make import options_of, report_stage_name
+    from fusion.report.run import load_run
+
     run_dir = Path(args.run_dir)
     if not (run_dir / "manifest.json").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no manifest.json)")
@@ -330,10 +345,12 @@ _ALIASES = {"frames": {"spacing_frames": ["--spacing"], "focal_length_35mm": ["-
 _ALIASES |= {"sfm": {"num_threads": ["--threads"]}, "metrics": {"tau_m": ["--tau"]}}
 
 
-def _add_stage_commands(add: Callable[..., argparse.ArgumentParser]) -> None:
+def _add_stage_commands(add: Callable[..., argparse.ArgumentParser], only: str | None) -> None:
     for name, (handler, arguments) in _ARGS.items():
         stage = COMMANDS[name].stage if name in COMMANDS else name
-        p = add(name, handler, f"The {stage} stage on files: {STAGES.lookup(stage).summary}.")
+        full = only in (None, name)  # options (and the summary) need the stage's module
+        summary = STAGES.lookup(stage).summary if full else f"see fusion {name} --help"
+        p = add(name, handler, f"The {stage} stage on files: {summary}.")
         for flag, text, *required in arguments:
             if flag == "--analyse-only":
                 p.add_argument(flag, action="store_true", help=text)
@@ -343,6 +360,8 @@ def _add_stage_commands(add: Callable[..., argparse.ArgumentParser]) -> None:
                 p.add_argument(flag, help=text, required=bool(required))
             else:
                 p.add_argument(flag, help=text)
+        if not full:
+            continue
         if name in COMMANDS:
             COMMANDS[name].add_options(p)
         else:
@@ -352,8 +371,9 @@ def _add_stage_commands(add: Callable[..., argparse.ArgumentParser]) -> None:
             )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every sub-command and its documented options."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every sub-command and its documented options (generated for
+    ``command`` only, when given: the others' stages are not imported)."""
     from fusion import __version__
 
     common = _output_options(False)
@@ -376,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     _add_run_commands(add, common)
-    _add_stage_commands(add)
+    _add_stage_commands(add, command)
     return parser
 
 
@@ -393,7 +413,8 @@ def _configure_logging(args: argparse.Namespace) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``fusion`` console script; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(next((a for a in argv if not a.startswith("-")), ""))
     args = parser.parse_args(argv)
     _configure_logging(args)
     if not args.debug:  # a Rust panic inside lazrs is reported as an InputError, not a backtrace

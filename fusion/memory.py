@@ -15,13 +15,11 @@ the stage writes anything. The figures are rough (±50 %): a budget, not a guara
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 from fusion.config import ExecutorConfig
 from fusion.config import parse_bytes as parse_bytes  # sizes are parsed with the config
 from fusion.errors import ResourceError
-from fusion.io.las import las_info
 
 MiB = 1 << 20
 BASE_BYTES = 256 * MiB
@@ -130,19 +128,6 @@ def check_floor(stage: str, budget: int) -> None:
         max_in_flight=1,
         bytes_per_point=MIN_BYTES_PER_POINT,
     )
-
-
-def cloud_points(path: Path) -> int:
-    """The number of points of a cloud file: the LAS/LAZ header's count, else an upper bound
-    from the file size (12 bytes a point: three float32)."""
-    if path.suffix.lower() in (".las", ".laz"):
-        return int(las_info(path).point_count)
-    return max(path.stat().st_size // 12, 1)
-
-
-def whole_cloud_bytes(path: Path, bytes_per_point: int = 100) -> int:
-    """Memory of a cloud read whole (xyz float64, colour, a few attributes, temporaries)."""
-    return cloud_points(path) * bytes_per_point
 
 
 def executor_for(config: ExecutorConfig, plan: MemoryPlan) -> ExecutorConfig:

@@ -59,13 +59,21 @@ class Registry(Mapping[str, T], Generic[T]):
     Args:
         kind: what an entry is, for messages ("stage", "registrator", "clipper", "reader").
         group: the entry-point group third parties register into, or None.
-        builtins: modules that register the built-in entries, imported on the first look-up.
+        builtins: modules that register the built-in entries, imported on the first look-up;
+            a mapping name → module imports only the module of the name looked up (so that
+            `fusion align-axes` does not import every stage), all of them when listing.
     """
 
-    def __init__(self, kind: str, *, group: str | None = None, builtins: Sequence[str] = ()):
+    def __init__(
+        self,
+        kind: str,
+        *,
+        group: str | None = None,
+        builtins: Sequence[str] | Mapping[str, str] = (),
+    ):
         self.kind = kind
         self.group = group
-        self.builtins = tuple(builtins)
+        self.builtins = builtins
         self._entries: dict[str, T] = {}
         self._loaded = False
 
@@ -78,7 +86,8 @@ class Registry(Mapping[str, T], Generic[T]):
         if self._loaded:
             return
         self._loaded = True
-        for module in self.builtins:
+        modules = self.builtins.values() if isinstance(self.builtins, Mapping) else self.builtins
+        for module in modules:
             importlib.import_module(module)
         if self.group is None:
             return
@@ -108,6 +117,10 @@ class Registry(Mapping[str, T], Generic[T]):
             ConfigError: no such entry; names ``file`` and ``key`` (the config field that gave
                 the name), suggests a close match and lists the known names.
         """
+        if isinstance(self.builtins, Mapping) and name in self.builtins:
+            importlib.import_module(self.builtins[str(name)])
+            if str(name) in self._entries:
+                return self._entries[str(name)]
         self._load()
         entry = self._entries.get(str(name)) if isinstance(name, str) else None
         if entry is None:

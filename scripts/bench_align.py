@@ -94,7 +94,8 @@ from fusion.cli import main
 from pathlib import Path
 code = main({args!r})
 assert code == 0, code
-side = Path({str(out.parent if out is not None else path.parent)!r}) / "yaw.json"
+side = Path({str(out if out is not None else path)!r})
+side = side.with_name(side.stem + ".yaw.json")  # the side outputs are named after OUT (IN)
 d = json.loads(side.read_text())
 result['yaw_deg'] = d['yaw_deg']
 result['points'] = d['counts']['points']

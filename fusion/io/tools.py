@@ -1,4 +1,4 @@
-"""Whole-file tools behind `fusion info` and `fusion convert`."""
+"""Whole-file tools: `fusion info` and `fusion convert`, and point counts for memory plans."""
 
 from __future__ import annotations
 
@@ -66,3 +66,16 @@ def convert_cloud(src: Path, dst: Path, chunk_points: int) -> Path:
         for chunk in track(chunks, desc="convert", unit="chunk"):
             w.write(chunk)
     return dst
+
+
+def cloud_points(path: Path) -> int:
+    """The number of points of a cloud file: the LAS/LAZ header's count, else an upper bound
+    from the file size (12 bytes a point: three float32)."""
+    if path.suffix.lower() in (".las", ".laz"):
+        return int(las_info(path).point_count)
+    return max(path.stat().st_size // 12, 1)
+
+
+def whole_cloud_bytes(path: Path, bytes_per_point: int = 100) -> int:
+    """Memory of a cloud read whole (xyz float64, colour, a few attributes, temporaries)."""
+    return cloud_points(path) * bytes_per_point

@@ -3,6 +3,8 @@ the registry of stage types."""
 
 from __future__ import annotations
 
+import importlib.util
+import pkgutil
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -87,11 +89,16 @@ class Stage(ABC):
         return cls.memory_plan is not Stage.memory_plan
 
 
-STAGES: Registry[type[Stage]] = Registry(
-    "stage", group="fusion.stages", builtins=("fusion.stages",)
-)
-"""Registered stage types by name: the built-in ones of :mod:`fusion.stages` (imported on the
-first look-up, as they import this module) and entry-point plug-ins (group ``fusion.stages``)."""
+def _builtin_stages() -> dict[str, str]:
+    """Stage name → module of every module in :mod:`fusion.stages` (found without importing)."""
+    spec = importlib.util.find_spec("fusion.stages")
+    paths = list(spec.submodule_search_locations or []) if spec is not None else []
+    return {m.name: f"fusion.stages.{m.name}" for m in pkgutil.iter_modules(paths)}
+
+
+STAGES: Registry[type[Stage]] = Registry("stage", group="fusion.stages", builtins=_builtin_stages())
+"""Registered stage types by name: the built-in ones of :mod:`fusion.stages` (each imported on
+its first look-up, as they import this module) and entry-point plug-ins (``fusion.stages``)."""
 
 
 def register_stage(cls: type[Stage]) -> type[Stage]:

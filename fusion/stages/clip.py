@@ -17,7 +17,8 @@ from fusion.clip.run import check_overlap, read_whole
 from fusion.config import ExecutorConfig, StageConfig
 from fusion.errors import InputError
 from fusion.io import write_cloud
-from fusion.memory import MemoryPlan, executor_for, plan_for, whole_cloud_bytes
+from fusion.io.tools import whole_cloud_bytes
+from fusion.memory import MemoryPlan, executor_for, plan_for
 from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 from fusion.types import Cloud

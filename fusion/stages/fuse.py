@@ -23,7 +23,8 @@ from fusion.fuse import (
     write_fused,
 )
 from fusion.fuse.voxel import redundant_voxels, select_voxels
-from fusion.memory import MemoryPlan, cloud_points, executor_for, plan_for
+from fusion.io.tools import cloud_points
+from fusion.memory import MemoryPlan, executor_for, plan_for
 from fusion.parallel import make_executor
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 from fusion.registration.outputs import registration_uncertainty
