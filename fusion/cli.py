@@ -322,6 +322,11 @@ _ARGS: dict[str, tuple[Handler, list[tuple[Any, ...]]]] = {
         + [("--fine", "comma-separated fine chain, e.g. icp_point_to_point,gicp")]
         + [("--init", "text file with a 4x4 initial T_target_source")],
     ),
+    "dense": (
+        _cmd_stage,
+        [("sfm_dir", "the sfm stage's folder (its model, cameras.json)"), _OUT_DIR]
+        + [("--photos", "folder of the photos (default: the ones the model names)")],
+    ),
     "align-axes": (
         _cmd_stage,
         [("input", "LAS/LAZ (streamed) or PLY/PCD/E57"), ("output", "output cloud (OUT)")]

@@ -83,6 +83,11 @@ COMMANDS: dict[str, StageCommand] = {
         prepare=_prepare_clip,
         skip=("output_format",),
     ),
+    "dense": StageCommand(
+        "dense",
+        {"sfm_model": "sfm_dir", "photos": "photos"},
+        run_options=("executor:workers", "executor:max_in_flight"),
+    ),
     "fuse": StageCommand(
         "fuse",
         {"lidar": "lidar", "photo": "photo", "photos": "photos", **_FILES},

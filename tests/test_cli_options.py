@@ -5,14 +5,16 @@ the model's default, and a command given no options builds exactly the default c
 from __future__ import annotations
 
 import argparse
+import json
 import typing
+from pathlib import Path
 from typing import Any
 
 import pytest
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from fusion.cli import _ARGS, build_parser
+from fusion.cli import _ARGS, build_parser, main
 from fusion.cli_options import SECTIONS, Generated
 from fusion.cli_stages import COMMANDS
 from fusion.pipeline import STAGES
@@ -25,6 +27,7 @@ MINIMAL = {
     "align-axes": ["in.las", "out.las"],
     "clip": ["c.las", "--hull-of", "r.ply", "--out", "o.las"],
     "fuse": ["l.las", "p.ply", "--out", "o.las"],
+    "dense": ["sfm", "--out", "o"],
 }
 
 
@@ -107,3 +110,20 @@ def test_given_options_reach_the_config() -> None:
     args = build_parser().parse_args(["clip", "c.las", "--cameras", "cams.json", "--out", "o.las"])
     config, _, _ = COMMANDS["clip"].config(args)
     assert config.model_dump()["method"]["type"] == "camera_hull"
+
+
+def test_the_dense_command_runs_its_stage(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.syspath_prepend(str(Path(__file__).parent / "dense"))
+    from dense_scenes import make_sfm_folder
+
+    sfm = make_sfm_folder(tmp_path / "scene")
+    out = tmp_path / "dense"
+    argv = ["-q", "dense", str(sfm), "--out", str(out), "--num-depths", "24"]
+    argv += ["--refine-passes", "1", "--pyramid-levels", "1", "--workers", "1"]
+    assert main(argv) == 0, capsys.readouterr().err
+    summary = json.loads((out / "dense_summary.json").read_text())
+    assert summary["path"] == "cpu" and summary["images"] == 4 and summary["points"] > 1000
+    assert (out / "depth_maps").is_dir() and "points" in capsys.readouterr().out
+    assert not list(tmp_path.glob(".dense.tmp-*"))
