@@ -97,6 +97,7 @@ def test_with_a_rigid_chain_from_a_hint_the_covariance_has_six_parameters() -> N
     assert out.result.diagnostics["sigma"]["scale_pct"] is None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 4])
 def test_a_row_of_identical_bays_is_refused_or_resolved_never_wrong(seed: int) -> None:
     from fusion.synth.interiors import make_interior_pair
