@@ -350,6 +350,8 @@ def interiors_main(args: argparse.Namespace) -> None:
         p = make_interior_pair(  # type: ignore[arg-type]
             kind, rng, target_points=args.interior_target_points, source_points=20_000
         )
+        if not args.first <= i < args.last:  # drawn all the same: the same pairs in any range
+            continue
         f = pair_dir / f"interior_{i:03d}.npz"
         np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=p.size)
         meta = {"pair": i, "kind": kind, "degenerate": p.degenerate, "overlap": p.overlap}
@@ -367,7 +369,12 @@ def interiors_main(args: argparse.Namespace) -> None:
             flush=True,
         )
     tables = interior_tables(records)
-    write_json(args.out / "bench_register_interiors.json", {"pairs": records, "tables": tables})
+    name = (
+        f"bench_register_interiors_{args.first}.json"
+        if args.first
+        else "bench_register_interiors.json"
+    )
+    write_json(args.out / name, {"pairs": records, "tables": tables})
 
 
 def interior_tables(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -438,6 +445,8 @@ def main() -> None:
     ap.add_argument(
         "--interior-target-points", type=int, default=60_000, help="points per interior target"
     )
+    ap.add_argument("--first", type=int, default=0, help="first interior pair to run")
+    ap.add_argument("--last", type=int, default=10**9, help="interior pairs from --first to this")
     ap.add_argument("--probreg", type=int, default=6, help="pairs that also run probreg CPD (slow)")
     ap.add_argument("--density", type=int, default=12, help="density-sweep pairs (0.1–10)")
     ap.add_argument("--scene", type=Path, default=Path("bench_out/register_scene"))
