@@ -52,8 +52,8 @@ class SfmOptions(StrictModel):
     max_num_features: int = Field(default=8192, gt=0)
     """Most SIFT features per image."""
     affine_shape: bool = True
-    """Estimate affine SIFT feature shapes: about twice the extraction time, more accurate
-    poses (fountain-P11 at 768 px: median centre error 5.5 mm instead of 6.1 mm)."""
+    """Estimate affine SIFT feature shapes: a slower extraction and somewhat more features to
+    match, for more accurate poses (the README's SfM benchmark gives the figures)."""
     matching: Literal["auto", "exhaustive", "sequential", "spatial"] = "auto"
     """Pairs to match: `exhaustive` (every pair; photo sets), `sequential` (neighbours in name
     order plus loop-closure pairs; video frames), `spatial` (nearest GPS positions), `auto`:
