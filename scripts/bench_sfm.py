@@ -87,7 +87,8 @@ s = res.summary
 summary = dict(registered=s['images_registered'], images=s['images_given'], points=s['points'],
                reproj_px=s['mean_reprojection_error_px'], track=s['mean_track_length'],
                size_px=s['feature_image_size_px'], t_extract=s['timings_s']['extraction'],
-               t_match=s['timings_s']['matching'], t_map=s['timings_s']['mapping'])
+               t_match=s['timings_s']['matching'], t_map=s['timings_s']['mapping'],
+               t_sfm=t_sfm, cpu_sfm=cpu_sfm)
 cloud_path = res.photo_cloud
 views = load_cameras(res.cameras)
 """
