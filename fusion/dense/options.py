@@ -55,9 +55,9 @@ class DenseOptions(StrictModel):
     min_consistent_views: int = Field(default=2, ge=1)
     """A pixel's depth is kept when at least this many other views agree with it (so every
     kept point is seen consistently in this-many + 1 views)."""
-    max_reprojection_error_px: float = Field(default=1.0, gt=0.0)
+    max_reprojection_error_px: float = Field(default=2.0, gt=0.0)
     """Geometric consistency: the largest forward-backward reprojection error in pixels."""
     max_relative_depth_error: float = Field(default=0.01, gt=0.0)
     """Geometric consistency: the largest relative depth difference between views."""
-    max_normal_angle_deg: float = Field(default=30.0, gt=0.0, le=180.0)
+    max_normal_angle_deg: float = Field(default=60.0, gt=0.0, le=180.0)
     """Fusion: a source pixel joins a point only when its normal is within this angle."""

@@ -207,6 +207,9 @@ def compute_depth_maps(
     """Run the tasks whose cached map is missing or stale; stats of every task."""
     stats: dict[int, dict[str, Any]] = {}
     pending = []
+    for t in tasks[:1]:
+        for stale in t.out.parent.glob(".*.tmp-*"):  # cut short by a killed run
+            stale.unlink(missing_ok=True)
     for t in tasks:
         if load_depth(t.out, t.key) is not None:
             stats[t.index] = {"name": t.name, "cached": True}

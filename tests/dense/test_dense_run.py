@@ -58,16 +58,17 @@ def test_resume_after_a_kill_between_reference_images(tmp_path: Path) -> None:
     child = subprocess.Popen([sys.executable, "-c", code], env=env)
     deadline = time.monotonic() + 120
     maps = out / "depth_maps"
-    while time.monotonic() < deadline and not list(maps.glob("*.npz")):
+    while time.monotonic() < deadline and not list(maps.glob("[0-9]*.npz")):
         assert child.poll() is None, "the run ended before writing a depth map"
         time.sleep(0.02)
     child.send_signal(signal.SIGKILL)
     child.wait()
-    done = sorted(p.name for p in maps.glob("*.npz"))
+    done = sorted(p.name for p in maps.glob("[0-9]*.npz"))  # not a temporary file cut short
     assert 1 <= len(done) < 6
     assert not (out / "dense_cloud.ply").exists()  # killed before fusion: no half result
     opts = DenseOptions(num_depths=48, pyramid_levels=1)
     r = run_dense(sfm, out, opts, executor=ExecutorConfig(workers=1), progress=False)
+    assert not list(maps.glob(".*"))  # a map cut short by the kill was cleaned up
     cached = [s["cached"] for s in r.summary["per_image"]]
     assert sum(cached) == len(done) and not all(cached)
     fresh = run_dense(sfm, tmp_path / "fresh", opts, executor=INLINE, progress=False)
