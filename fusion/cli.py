@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from fusion.cli_options import add_config_options, build_model
-from fusion.cli_stages import COMMANDS
+from fusion.cli_stages import ALIASES, ARGUMENTS, COMMANDS
 from fusion.config import ExecutorConfig, RunConfig, load_yaml, model_help
 from fusion.errors import EXIT_CODES, ConfigError, FusionError
 from fusion.pipeline import STAGES, execute, load_plan, resolved_yaml
@@ -294,64 +294,13 @@ def _add_run_commands(
     p.add_argument("--chunk-points", type=int, default=2_000_000, help="points per chunk")
 
 
-_OUT_DIR = ("--out", "output folder", True)
-_CAMERAS = [("--cameras", "cameras.json or a synthetic truth.json")]
-_CAMERAS += [("--registration", "registration.json (or truth.json): SfM → LiDAR frame")]
-_ARGS: dict[str, tuple[Handler, list[tuple[Any, ...]]]] = {
-    "frames": (_cmd_frames, [("video", "the video (anything OpenCV decodes)"), _OUT_DIR]),
-    "sfm": (_cmd_sfm, [("images", "folder of photos or video frames"), _OUT_DIR]),
-    "metrics": (
-        _cmd_metrics,
-        [("cloud", "the cloud to evaluate")]
-        + [(f"--{k}", f"the {k} input") for k in ("reference", "truth", "registration")]
-        + [("--alignment", "the yaw.json of the LiDAR's axis alignment")]
-        + [("--out", "write every figure to this JSON file")],
-    ),
-    "report": (
-        _cmd_report,
-        [("run_dir", "a run directory (holding manifest.json)")]
-        + [("--cloud", "cloud to show (default: the run's report stage's, else its best)")]
-        + [("--reference", "colour --cloud by its distance to this cloud")]
-        + [("--out", "output folder (default: the run's report stage folder)")],
-    ),
-    "register": (
-        _cmd_stage,
-        [("source", "the photo cloud"), ("target", "the LiDAR cloud"), _OUT_DIR]
-        + [("--config", "YAML with options of `fusion stages register`")]
-        + [("--coarse", "a coarse registrator type or 'none'")]
-        + [("--fine", "comma-separated fine chain, e.g. icp_point_to_point,gicp")]
-        + [("--init", "text file with a 4x4 initial T_target_source")],
-    ),
-    "dense": (
-        _cmd_stage,
-        [("sfm_dir", "the sfm stage's folder (its model, cameras.json)"), _OUT_DIR]
-        + [("--photos", "folder of the photos (default: the ones the model names)")],
-    ),
-    "align-axes": (
-        _cmd_stage,
-        [("input", "LAS/LAZ (streamed) or PLY/PCD/E57"), ("output", "output cloud (OUT)")]
-        + [("--analyse-only", "only estimate the yaw (side outputs named after INPUT)")],
-    ),
-    "clip": (
-        _cmd_stage,
-        [("cloud", "cloud to clip"), ("--hull-of", "the reference cloud of the convex hull")]
-        + [("--out", "output cloud (side outputs beside it)", True), *_CAMERAS],
-    ),
-    "fuse": (
-        _cmd_stage,
-        [("lidar", "the LiDAR cloud"), ("photo", "the photo cloud")]
-        + [("--out", "fused .las/.laz/.ply (side outputs beside it)", True), *_CAMERAS]
-        + [("--photos", "folder of the photos (default: from the cameras file)")],
-    ),
-}
-"""Command → its handler and file arguments; its help is its stage's summary and its options
-are generated from the stage's config model."""
-_ALIASES = {"frames": {"spacing_frames": ["--spacing"], "focal_length_35mm": ["--focal-35mm"]}}
-_ALIASES |= {"sfm": {"num_threads": ["--threads"]}, "metrics": {"tau_m": ["--tau"]}}
+_HANDLERS: dict[str, Handler] = {"frames": _cmd_frames, "sfm": _cmd_sfm, "metrics": _cmd_metrics}
+_HANDLERS["report"] = _cmd_report  # the other stage commands run their stage (`_cmd_stage`)
 
 
 def _add_stage_commands(add: Callable[..., argparse.ArgumentParser], only: str | None) -> None:
-    for name, (handler, arguments) in _ARGS.items():
+    for name, arguments in ARGUMENTS.items():
+        handler = _HANDLERS.get(name, _cmd_stage)
         stage = COMMANDS[name].stage if name in COMMANDS else name
         full = only in (None, name)  # options (and the summary) need the stage's module
         summary = STAGES.lookup(stage).summary if full else f"see fusion {name} --help"
@@ -372,7 +321,7 @@ def _add_stage_commands(add: Callable[..., argparse.ArgumentParser], only: str |
         else:
             run = ("run:seed",) if name == "metrics" else ()
             add_config_options(
-                p, STAGES.lookup(stage).Config, stage, _ALIASES.get(name, {}), (), run
+                p, STAGES.lookup(stage).Config, stage, ALIASES.get(name, {}), (), run
             )
 
 

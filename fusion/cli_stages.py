@@ -99,4 +99,55 @@ COMMANDS: dict[str, StageCommand] = {
     ),
 }
 """Command → the stage it fronts. A stage's command is one entry here and its file arguments
-in :data:`fusion.cli._ARGS`."""
+in :data:`ARGUMENTS`."""
+
+
+OUT_DIR = ("--out", "output folder", True)
+CAMERAS = [("--cameras", "cameras.json or a synthetic truth.json")]
+CAMERAS += [("--registration", "registration.json (or truth.json): SfM → LiDAR frame")]
+ARGUMENTS: dict[str, list[tuple[Any, ...]]] = {
+    "frames": [("video", "the video (anything OpenCV decodes)"), OUT_DIR],
+    "sfm": [("images", "folder of photos or video frames"), OUT_DIR],
+    "metrics": (
+        [("cloud", "the cloud to evaluate")]
+        + [(f"--{k}", f"the {k} input") for k in ("reference", "truth", "registration")]
+        + [("--alignment", "the yaw.json of the LiDAR's axis alignment")]
+        + [("--out", "write every figure to this JSON file")]
+    ),
+    "report": (
+        [("run_dir", "a run directory (holding manifest.json)")]
+        + [("--cloud", "cloud to show (default: the run's report stage's, else its best)")]
+        + [("--reference", "colour --cloud by its distance to this cloud")]
+        + [("--out", "output folder (default: the run's report stage folder)")]
+    ),
+    "register": (
+        [("source", "the photo cloud"), ("target", "the LiDAR cloud"), OUT_DIR]
+        + [("--config", "YAML with options of `fusion stages register`")]
+        + [("--coarse", "a coarse registrator type or 'none'")]
+        + [("--fine", "comma-separated fine chain, e.g. icp_point_to_point,gicp")]
+        + [("--init", "text file with a 4x4 initial T_target_source")]
+    ),
+    "dense": (
+        [("sfm_dir", "the sfm stage's folder (its model, cameras.json)"), OUT_DIR]
+        + [("--photos", "folder of the photos (default: the ones the model names)")]
+    ),
+    "align-axes": (
+        [("input", "LAS/LAZ (streamed) or PLY/PCD/E57"), ("output", "output cloud (OUT)")]
+        + [("--analyse-only", "only estimate the yaw (side outputs named after INPUT)")]
+    ),
+    "clip": (
+        [("cloud", "cloud to clip"), ("--hull-of", "the reference cloud of the convex hull")]
+        + [("--out", "output cloud (side outputs beside it)", True), *CAMERAS]
+    ),
+    "fuse": (
+        [("lidar", "the LiDAR cloud"), ("photo", "the photo cloud")]
+        + [("--out", "fused .las/.laz/.ply (side outputs beside it)", True), *CAMERAS]
+        + [("--photos", "folder of the photos (default: from the cameras file)")]
+    ),
+}
+"""Command → its file arguments (flag or name, help[, required]); its help is its stage's
+summary and its options are generated from the stage's config model."""
+ALIASES: dict[str, dict[str, list[str]]] = {
+    "frames": {"spacing_frames": ["--spacing"], "focal_length_35mm": ["--focal-35mm"]}
+}
+ALIASES |= {"sfm": {"num_threads": ["--threads"]}, "metrics": {"tau_m": ["--tau"]}}

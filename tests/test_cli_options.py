@@ -14,9 +14,9 @@ import pytest
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from fusion.cli import _ARGS, build_parser, main
+from fusion.cli import build_parser, main
 from fusion.cli_options import SECTIONS, Generated
-from fusion.cli_stages import COMMANDS
+from fusion.cli_stages import ARGUMENTS, COMMANDS
 from fusion.pipeline import STAGES
 
 # The file arguments of the commands that are not stage inputs (outputs and their options).
@@ -58,7 +58,7 @@ def _default_shown(info: FieldInfo) -> str:
     return "unset" if value is None else repr(value) if isinstance(value, str) else str(value)
 
 
-@pytest.mark.parametrize("command", sorted(_ARGS))
+@pytest.mark.parametrize("command", sorted(ARGUMENTS))
 def test_every_option_is_its_stage_config_field_with_the_same_default(command: str) -> None:
     parser = _subparsers()[command]
     generated = parser.get_default("generated")
