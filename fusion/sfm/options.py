@@ -51,9 +51,11 @@ class SfmOptions(StrictModel):
     """CPU threads for extraction, matching and mapping (-1: all cores)."""
     max_num_features: int = Field(default=8192, gt=0)
     """Most SIFT features per image."""
-    affine_shape: bool = True
-    """Estimate affine SIFT feature shapes: a slower extraction and somewhat more features to
-    match, for more accurate poses (the README's SfM benchmark gives the figures)."""
+    affine_shape: bool = False
+    """Estimate affine SIFT feature shapes: about 1.5× the extraction time and somewhat more
+    features to match and map; a little more robust to strong viewpoint changes (off by
+    default: `robust_refinement_px` gives the accuracy at less cost; the README's SfM
+    benchmark gives the figures)."""
     matching: Literal["auto", "exhaustive", "sequential", "spatial"] = "auto"
     """Pairs to match: `exhaustive` (every pair; photo sets), `sequential` (neighbours in name
     order plus loop-closure pairs; video frames), `spatial` (nearest GPS positions), `auto`:
@@ -68,6 +70,10 @@ class SfmOptions(StrictModel):
     loops without a vocabulary tree; 0 turns it off)."""
     spatial_neighbours: int = Field(default=20, gt=0)
     """`spatial`: each image is matched with this many nearest images by GPS position."""
+    robust_refinement_px: float | None = Field(default=1.0, gt=0)
+    """After mapping, bundle-adjust once more with a Cauchy loss of this scale on the
+    reprojection errors, pixels: observations that are still off get little weight, which
+    steadies the poses (unset: the mapper's least-squares result is kept)."""
     mapper: Literal["incremental", "global"] = "incremental"
     """`incremental` (COLMAP) or `global` (GLOMAP) mapping."""
     camera_model: Literal["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"] = (

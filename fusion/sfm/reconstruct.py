@@ -252,6 +252,10 @@ def _run(
         timings[step] = time.perf_counter() - t0
         log.info("sfm %s: %.2f s", step, timings[step])
     rec = _best(recs, images_dir, names, opts)
+    if opts.robust_refinement_px is not None:
+        t0 = time.perf_counter()
+        robust_refinement(rec, opts.robust_refinement_px, opts.num_threads)
+        timings["refinement"] = time.perf_counter() - t0
     georef: dict[str, Any] = {"frame": "arbitrary (unscaled SfM frame)"}
     if opts.gps_alignment and any(i.gps for i in infos):
         from fusion.sfm.gps import align_to_gps
@@ -404,6 +408,28 @@ def _best(recs: dict[int, Any], images_dir: Path, names: list[str], opts: SfmOpt
             extra,
         )
     return rec
+
+
+ROBUST_REFINEMENT_ITERATIONS = 25
+"""Most solver iterations of :func:`robust_refinement` (it starts from a converged model)."""
+
+
+def robust_refinement(rec: Any, loss_scale_px: float, num_threads: int) -> None:
+    """Bundle-adjust ``rec`` (a pycolmap.Reconstruction, in place) once more with a Cauchy loss
+    of scale ``loss_scale_px`` on the reprojection errors, pixels.
+
+    The mapper's adjustments use a plain least-squares cost, so the few observations that are
+    still off (mismatches within the filter's 4 px) pull on the poses; the robust cost gives
+    them little weight. Intrinsics are refined as in the mapper (focal length, distortion)."""
+    import pycolmap
+
+    ba = pycolmap.BundleAdjustmentOptions()
+    ba.print_summary = False
+    ba.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
+    ba.ceres.loss_function_scale = loss_scale_px
+    ba.ceres.solver_options.max_num_iterations = ROBUST_REFINEMENT_ITERATIONS
+    ba.ceres.solver_options.num_threads = num_threads
+    pycolmap.bundle_adjustment(rec, ba)
 
 
 def _dense_status(opts: SfmOptions) -> str:

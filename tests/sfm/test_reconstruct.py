@@ -22,7 +22,7 @@ def test_every_photo_registers_and_junk_is_skipped(sfm_result: SfmResult) -> Non
     assert 0 < s["mean_reprojection_error_px"] < 1.0
     assert s["mean_track_length"] > 2.5
     assert s["matching"] == "exhaustive" and s["shared_camera"] is True
-    assert set(s["timings_s"]) >= {"extraction", "matching", "mapping", "export"}
+    assert set(s["timings_s"]) >= {"extraction", "matching", "mapping", "refinement", "export"}
     on_disk = json.loads(sfm_result.summary_path.read_text())
     assert on_disk["images_registered"] == s["images_registered"]
 
