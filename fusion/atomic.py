@@ -5,10 +5,13 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from fusion.errors import ConfigError
 
 
 def temp_name(path: Path) -> Path:
@@ -20,18 +23,65 @@ def temp_name(path: Path) -> Path:
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path to write; on success it is renamed to ``path``.
 
-    On any exception the temporary file is removed and ``path`` is left untouched (a previous
-    complete file under that name stays valid).
+    The file is flushed to disk (fsync) before the rename and the folder after it, so that
+    after a crash ``path`` holds either the previous complete file or the new complete one,
+    never a renamed but empty or partial file. On any exception the temporary file is removed
+    and ``path`` is left untouched.
     """
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = temp_name(final)
     try:
         yield tmp
+        fsync_path(tmp)
         os.replace(tmp, final)
+        fsync_path(final.parent)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        raise
+
+
+def fsync_path(path: Path) -> None:
+    """Flush a file's (or a folder's entries') data to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_folder(final: Path, marker: Path) -> Iterator[Path]:
+    """Yield a temporary sibling folder; on success it replaces ``final`` (renames only).
+
+    An existing ``final`` is replaced only when it is empty or an earlier output of the same
+    kind (``marker``, a file inside or beside it, exists), so a mistyped ``--out`` never
+    deletes a user's folder.
+
+    Raises:
+        ConfigError: ``final`` exists and is something else.
+    """
+    if final.exists() and (not final.is_dir() or (any(final.iterdir()) and not marker.is_file())):
+        raise ConfigError(
+            f"output folder {final} exists and is not an earlier output (no {marker.name}); "
+            "refusing to replace it: choose a new or empty folder"
+        )
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = final.with_name(f".{final.name}.tmp-{uuid.uuid4().hex[:8]}")
+    tmp.mkdir()
+    try:
+        yield tmp
+        old = None
+        if final.exists():
+            old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
+            os.replace(final, old)
+        os.replace(tmp, final)
+        fsync_path(final.parent)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 

@@ -5,7 +5,8 @@ Both run a picklable top-level function over a sequence of tasks with at most
 so memory stays flat however many tasks there are and outputs do not depend on the executor.
 A task whose worker fails is retried up to ``retries`` times (a dead local worker process
 breaks the pool: the pool is rebuilt and the outstanding tasks resubmitted); a task that keeps
-failing raises :class:`ChunkFailed` naming the task.
+failing raises :class:`ChunkFailed` naming the task. Fusion's own errors (bad input) and
+programming errors (:data:`PROGRAMMING_ERRORS`) are not retried and surface unchanged.
 """
 
 from __future__ import annotations
@@ -57,9 +58,20 @@ class _Slot(Generic[T]):
     tries: int = 1
 
 
-def _reraise_fusion(exc: BaseException) -> bool:
-    """Input errors are properties of the data, not of the worker: no retry."""
-    return isinstance(exc, FusionError)
+PROGRAMMING_ERRORS: tuple[type[Exception], ...] = (
+    TypeError,
+    AttributeError,
+    NameError,
+    AssertionError,
+    NotImplementedError,
+)
+"""Exceptions that mean a bug in the code run, not a flaky worker or bad data."""
+
+
+def _not_retried(exc: BaseException) -> bool:
+    """Fusion's own errors are properties of the data and programming errors are bugs: a retry
+    gives the same result, and both surface unchanged (a bug as an internal error)."""
+    return isinstance(exc, (FusionError, *PROGRAMMING_ERRORS))
 
 
 class LocalExecutor:
@@ -135,7 +147,9 @@ class LocalExecutor:
                 self._on_broken_pool(fn, pending, describe, exc)
                 continue
             except Exception as exc:
-                if _reraise_fusion(exc) or head.tries > self.retries:
+                if _not_retried(exc):
+                    raise
+                if head.tries > self.retries:
                     raise _failed(head, describe, exc) from exc
                 log.warning("task %s failed (%s); retrying", describe(head.task), exc)
                 head.tries += 1
@@ -182,9 +196,7 @@ class LocalExecutor:
         self.close()
 
 
-def _failed(slot: _Slot[Any], describe: Callable[[Any], str], exc: BaseException) -> FusionError:
-    if isinstance(exc, FusionError):
-        return exc
+def _failed(slot: _Slot[Any], describe: Callable[[Any], str], exc: BaseException) -> ChunkFailed:
     tries = f"{slot.tries} tr{'y' if slot.tries == 1 else 'ies'}"
     return ChunkFailed(
         f"task {describe(slot.task)} failed after {tries}: {type(exc).__name__}: {exc}"
@@ -245,9 +257,9 @@ class DaskExecutor:
             task, fut = pending.popleft()
             try:
                 yield fut.result()
-            except FusionError:
-                raise
             except Exception as exc:
+                if _not_retried(exc):
+                    raise
                 raise ChunkFailed(
                     f"task {describe(task)} failed after {self.retries + 1} tries: "
                     f"{type(exc).__name__}: {exc}"

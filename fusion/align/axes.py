@@ -17,10 +17,8 @@ import json
 import logging
 import math
 import os
-import queue
-import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,10 +31,16 @@ from fusion.align.cells import CellMoments, merge_moments, planar_cells
 from fusion.align.chunk import ChunkStats, ChunkTask, YawParams, analyse_xyz_int, voxel_units
 from fusion.align.chunk import analyse_chunk as _analyse_chunk
 from fusion.align.histogram import Peak, accumulate, find_peak
-from fusion.atomic import temp_name
+from fusion.atomic import atomic_path
 from fusion.errors import AlignmentFailed, InputError
 from fusion.io._las_header import read_raw_header
-from fusion.io.las import _laz_backends, chunk_ranges, read_xyz_range
+from fusion.io.las import (
+    chunk_ranges,
+    iter_records,
+    laz_backends,
+    open_las_reader,
+    read_xyz_range,
+)
 from fusion.parallel import DaskExecutor, LocalExecutor
 from fusion.progress import track
 from fusion.resources import check_disk_space
@@ -348,7 +352,7 @@ def write_rotated(
     minimum. ``metadata`` is stored as JSON in a ``fusion`` VLR. Returns the points written.
 
     Raises:
-        InputError: unreadable input.
+        InputError: unreadable or malformed input (header or point data).
     """
     src_p, dst_p = Path(src), Path(dst)
     if src_p.resolve() == dst_p.resolve():
@@ -360,76 +364,24 @@ def write_rotated(
         raw.point_count * raw.record_length + raw.offset_to_point_data,
         what=f"writing {dst_p}",
     )
-    tmp = temp_name(dst_p)
-    dst_p.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with laspy.open(src_p, laz_backend=_laz_backends()) as reader:
-            header = _output_header(reader.header, T_out_in, metadata)
-            compress = dst_p.suffix.lower() == ".laz"
-            written = 0
-            with laspy.open(
-                tmp,
-                mode="w",
-                header=header,
-                do_compress=compress,
-                laz_backend=_laz_backends() if compress else None,
-            ) as writer:
-                n_chunks = math.ceil(reader.header.point_count / chunk_points)
-                chunks = reader.chunk_iterator(chunk_points)
-                for points in track(chunks, desc="align-axes: write", total=n_chunks, unit="chunk"):
-                    _rotate_records(points, reader.header, header, T_out_in)
-                    writer.write_points(points)
-                    written += len(points)
-        os.replace(tmp, dst_p)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, (InputError, KeyboardInterrupt, SystemExit)):
-            raise
-        if isinstance(exc, Exception) or type(exc).__name__ == "PanicException":
-            raise InputError(src_p, f"could not stream the points: {exc}", field="points") from exc
-        raise
+    with atomic_path(dst_p) as tmp, open_las_reader(src_p) as reader:
+        header = _output_header(reader.header, T_out_in, metadata)
+        compress = dst_p.suffix.lower() == ".laz"
+        written = 0
+        with laspy.open(
+            tmp,
+            mode="w",
+            header=header,
+            do_compress=compress,
+            laz_backend=laz_backends() if compress else None,
+        ) as writer:
+            n_chunks = math.ceil(reader.header.point_count / chunk_points)
+            chunks = iter_records(src_p, reader, chunk_points)
+            for points in track(chunks, desc="align-axes: write", total=n_chunks, unit="chunk"):
+                _rotate_records(points, reader.header, header, T_out_in)
+                writer.write_points(points)
+                written += len(points)
     return written
-
-
-class _BackgroundWriter:
-    """Runs ``write(item)`` in a thread, at most ``depth`` items queued, so that reading and
-    rotating the next chunk overlaps writing this one (file writes release the GIL)."""
-
-    def __init__(self, write: Callable[[Any], None], depth: int = 2) -> None:
-        self._write = write
-        self._queue: queue.Queue[Any] = queue.Queue(maxsize=depth)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is _STOP:
-                return
-            if self._error is None:
-                try:
-                    self._write(item)
-                except BaseException as exc:  # re-raised in the producer
-                    self._error = exc
-
-    def put(self, item: Any) -> None:
-        """Queue ``item`` (blocks while the queue is full); re-raises a writer error."""
-        if self._error is not None:
-            raise self._error
-        self._queue.put(item)
-
-    def __enter__(self) -> _BackgroundWriter:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._queue.put(_STOP)
-        self._thread.join()
-        if self._error is not None and exc[0] is None:
-            raise self._error
-
-
-_STOP = object()
 
 
 def _output_header(

@@ -76,7 +76,7 @@ class LasInfo:
     extra_dims: tuple[str, ...]
 
 
-def _open_reader(
+def open_las_reader(
     path: Path,
     selection: laspy.DecompressionSelection | None = None,
     backends: tuple[laspy.LazBackend, ...] | None = None,
@@ -93,7 +93,7 @@ def _open_reader(
     if selection is not None:
         kwargs["decompression_selection"] = selection
     try:
-        return laspy.open(path, mode="r", laz_backend=backends or _laz_backends(), **kwargs)
+        return laspy.open(path, mode="r", laz_backend=backends or laz_backends(), **kwargs)
     except _PASS_THROUGH:
         raise
     except BaseException as exc:  # lazrs raises a Rust PanicException (a BaseException)
@@ -114,7 +114,7 @@ def _mark_forked() -> None:
 os.register_at_fork(after_in_child=_mark_forked)
 
 
-def _laz_backends() -> tuple[laspy.LazBackend, ...]:
+def laz_backends() -> tuple[laspy.LazBackend, ...]:
     """Available LAZ backends, best first. In a forked worker the multi-threaded lazrs backend
     is left out: its thread pool, once started in the parent, does not survive a fork and a
     child that uses it waits forever (parallelism there comes from the workers)."""
@@ -146,7 +146,7 @@ def las_info(path: str | os.PathLike[str]) -> LasInfo:
         InputError: missing file, unreadable header, or a header that disagrees with the file.
     """
     p = Path(path)
-    with _open_reader(p) as reader:
+    with open_las_reader(p) as reader:
         h = reader.header
         return LasInfo(
             path=p,
@@ -228,7 +228,7 @@ def read_las(path: str | os.PathLike[str], **_: Any) -> Cloud:
     p = Path(path)
     parts = list(iter_las_chunks(p, chunk_points=max(1, las_info(p).point_count)))
     if not parts:
-        with _open_reader(p) as reader:
+        with open_las_reader(p) as reader:
             header = reader.header
             empty = Cloud(
                 xyz=np.empty((0, 3)),
@@ -253,29 +253,40 @@ def iter_las_chunks(path: str | os.PathLike[str], chunk_points: int = 1_000_000)
     if chunk_points <= 0:
         raise ValueError(f"chunk_points must be positive, got {chunk_points}")
     p = Path(path)
-    reader = _open_reader(p)
-    with reader:
-        header = reader.header
-        crs = _crs_wkt(header)
-        remaining = int(header.point_count)
-        while remaining > 0:
-            want = min(chunk_points, remaining)
-            try:
-                points = reader.read_points(want)
-            except _PASS_THROUGH:
-                raise
-            except BaseException as exc:
-                raise InputError(
-                    p, f"could not read points: {exc}", field="points", expected="valid point data"
-                ) from exc
-            if len(points) == 0:
-                raise InputError(
-                    p,
-                    f"file ended with {remaining} of {header.point_count} points unread",
-                    field="header.point_count",
-                )
-            remaining -= len(points)
-            yield _records_to_cloud(p, points, header, crs)
+    with open_las_reader(p) as reader:
+        crs = _crs_wkt(reader.header)
+        for points in iter_records(p, reader, chunk_points):
+            yield _records_to_cloud(p, points, reader.header, crs)
+
+
+def iter_records(
+    path: Path, reader: laspy.LasReader, chunk_points: int
+) -> Iterator[laspy.ScaleAwarePointRecord]:
+    """Yield the point records of an open reader, at most ``chunk_points`` at a time.
+
+    A failure inside the decoder (truncated or corrupt point data) is the file's fault and
+    becomes an :class:`InputError` naming it; errors raised by the caller's own processing of a
+    chunk are not touched, since they happen outside this generator.
+    """
+    remaining = int(reader.header.point_count)
+    while remaining > 0:
+        want = min(chunk_points, remaining)
+        try:
+            points = reader.read_points(want)
+        except _PASS_THROUGH:
+            raise
+        except BaseException as exc:  # lazrs raises a Rust PanicException (a BaseException)
+            raise InputError(
+                path, f"could not read points: {exc}", field="points", expected="valid point data"
+            ) from exc
+        if len(points) == 0:
+            raise InputError(
+                path,
+                f"file ended with {remaining} of {reader.header.point_count} points unread",
+                field="header.point_count",
+            )
+        remaining -= len(points)
+        yield points
 
 
 def _wkt_vlr(wkt: str) -> laspy.VLR:
@@ -355,7 +366,7 @@ class LasChunkWriter:
             mode="w",
             header=self.header,
             do_compress=compress,
-            laz_backend=_laz_backends() if compress else None,
+            laz_backend=laz_backends() if compress else None,
         )
         return self
 
@@ -539,7 +550,7 @@ def read_records_range(
     """
     p = Path(path)
     _checked_range(p, start, count)
-    with _open_reader(p, selection, backends) as reader:
+    with open_las_reader(p, selection, backends) as reader:
         try:
             if start:
                 reader.seek(start)
