@@ -9,7 +9,14 @@ import pytest
 
 from fusion.errors import InputError
 from fusion.io import read_cloud, write_cloud
-from fusion.io.las import LasChunkWriter, iter_las_chunks, las_info, read_las, write_las
+from fusion.io.las import (
+    LasChunkWriter,
+    iter_las_chunks,
+    las_info,
+    read_las,
+    read_xyz_range,
+    write_las,
+)
 from fusion.types import Cloud
 
 WKT = 'PROJCS["WGS 84 / UTM zone 32N",GEOGCS["WGS 84"],UNIT["metre",1]]'
@@ -251,3 +258,45 @@ def test_forked_workers_read_laz_after_the_parent_did(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "[300000, 300000]" in proc.stdout
+
+
+@pytest.mark.parametrize("ext", ["las", "laz"])
+def test_las_1_5_written_by_laspy_reads_whole_and_in_chunks(tmp_path: Path, ext: str) -> None:
+    n = 3000
+    rng = np.random.default_rng(9)
+    header = laspy.LasHeader(point_format=7, version="1.5")
+    header.scales = np.array([0.001, 0.001, 0.001])
+    header.offsets = OFFSET
+    las = laspy.LasData(header)
+    xyz = OFFSET + rng.uniform(0, 20, (n, 3)).round(3)
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    las.intensity = rng.integers(0, 65535, n).astype(np.uint16)
+    las.red = las.green = las.blue = np.full(n, 257 * 200, np.uint16)
+    path = tmp_path / f"v15.{ext}"
+    las.write(path)
+    assert path.read_bytes()[24:26] == bytes([1, 5])
+    info = las_info(path)
+    assert info.version == "1.5" and info.point_count == n
+    whole = read_las(path)
+    np.testing.assert_allclose(whole.xyz, xyz, atol=5e-4)
+    np.testing.assert_array_equal(whole.attributes["intensity"], las.intensity)
+    _assert_clouds_equal(Cloud.concat(list(iter_las_chunks(path, chunk_points=700))), whole)
+    xyz_int = read_xyz_range(path, 1000, 500)
+    np.testing.assert_array_equal(xyz_int[0], np.asarray(las.X[1000:1500]))
+
+
+def test_las_1_5_header_fields_are_checked(tmp_path: Path) -> None:
+    header = laspy.LasHeader(point_format=6, version="1.5")
+    las = laspy.LasData(header)
+    las.x = las.y = las.z = np.arange(10.0)
+    path = tmp_path / "v15.las"
+    las.write(path)
+    data = path.read_bytes()
+    short = tmp_path / "short.las"
+    short.write_bytes(_patch(data, 94, np.uint16(375).tobytes()))
+    with pytest.raises(InputError, match=r"header.header_size: LAS 1.5 header of 375 bytes"):
+        read_las(short)
+    future = tmp_path / "v16.las"
+    future.write_bytes(_patch(data, 25, bytes([6])))
+    with pytest.raises(InputError, match=r"header.version: unsupported LAS version 1.6"):
+        read_las(future)
