@@ -144,11 +144,43 @@ class Cloud:
         )
 
 
+ROTATION_TOLERANCE = 1e-6
+"""Largest ``|R^T R - I|`` entry a :class:`Sim3` accepts: float64 round-off of composed
+rotations stays far below it, a wrong matrix (a scale or shear folded in) far above."""
+
+
 def _as_rotation(R: ArrayLike) -> F64:
+    """``R`` as a (3, 3) float64 rotation, or a ValueError saying what is wrong with it."""
     Rm = np.asarray(R, dtype=np.float64)
     if Rm.shape != (3, 3):
-        raise ValueError(f"rotation must be (3, 3), got {Rm.shape}")
+        raise ValueError(f"Sim3.R: a rotation must be (3, 3), got {Rm.shape}")
+    if not np.all(np.isfinite(Rm)):
+        raise ValueError(f"Sim3.R: entries must be finite, got {Rm.tolist()}")
+    error = float(np.abs(Rm.T @ Rm - np.eye(3)).max())
+    if error > ROTATION_TOLERANCE:
+        raise ValueError(
+            f"Sim3.R is not orthonormal: max |R^T R - I| = {error:.3g} > {ROTATION_TOLERANCE:g} "
+            "(a scale or shear inside R?); use Sim3.nearest for a numerically drifted rotation"
+        )
+    det = float(np.linalg.det(Rm))
+    if det < 0:
+        raise ValueError(f"Sim3.R must have det +1 (a rotation), got {det:.6g} (a reflection)")
     return Rm
+
+
+def nearest_rotation(M: ArrayLike) -> F64:
+    """The rotation closest to a (3, 3) matrix in the Frobenius norm (SVD projection).
+
+    Raises:
+        ValueError: ``M`` is not (3, 3), not finite, or is nearest to a reflection (det < 0).
+    """
+    Mm = np.asarray(M, dtype=np.float64)
+    if Mm.shape != (3, 3) or not np.all(np.isfinite(Mm)):
+        raise ValueError(f"Sim3.R: expected a finite (3, 3) matrix, got shape {Mm.shape}")
+    U, _, Vt = np.linalg.svd(Mm)
+    if np.linalg.det(U @ Vt) < 0:
+        raise ValueError("Sim3.R: the matrix is nearest to a reflection (det < 0), not a rotation")
+    return np.asarray(U @ Vt, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -171,6 +203,14 @@ class Sim3:
         object.__setattr__(self, "t", np.asarray(self.t, dtype=np.float64).reshape(3))
         if not np.isfinite(self.scale) or self.scale <= 0:
             raise ValueError(f"Sim3.scale must be positive and finite, got {self.scale}")
+        if not np.all(np.isfinite(self.t)):
+            raise ValueError(f"Sim3.t must be finite, got {self.t.tolist()}")
+
+    @staticmethod
+    def nearest(scale: float, R: ArrayLike, t: ArrayLike) -> Sim3:
+        """A Sim3 whose rotation is the nearest rotation to ``R`` (SVD), for matrices composed
+        numerically (e.g. in float32) that have drifted from orthonormal."""
+        return Sim3(scale, nearest_rotation(R), np.asarray(t, dtype=np.float64))
 
     @staticmethod
     def identity() -> Sim3:
@@ -190,10 +230,7 @@ class Sim3:
         if det <= 0:
             raise ValueError(f"a Sim3 matrix must have det(sR) > 0, got {det}")
         s = float(np.cbrt(det))
-        R = sR / s
-        # Project onto SO(3) to absorb round-off.
-        U, _, Vt = np.linalg.svd(R)
-        R = U @ Vt
+        R = nearest_rotation(sR / s)  # absorbs the round-off of a matrix read from text
         if not np.allclose(R * s, sR, atol=1e-6 * max(1.0, s)):
             raise ValueError("the 3x3 block of the matrix is not a scaled rotation")
         return Sim3(s, R, Mm[:3, 3])

@@ -157,3 +157,37 @@ def test_open3d_round_trip() -> None:
     np.testing.assert_allclose(back.normals, c.normals, atol=1e-7)
     plain = from_open3d(to_open3d(Cloud(xyz=c.xyz)))
     assert plain.rgb is None and plain.normals is None
+
+
+@pytest.mark.parametrize(
+    ("R", "words"),
+    [
+        (np.diag([1.0, 1.0, 1.1]), "not orthonormal"),
+        (np.diag([1.0, 1.0, -1.0]), "det"),
+        (np.array([[1.0, 0.1, 0], [0, 1, 0], [0, 0, 1]]), "not orthonormal"),
+        (np.full((3, 3), np.nan), "finite"),
+        (np.eye(2), "(3, 3)"),
+    ],
+)
+def test_sim3_refuses_a_matrix_that_is_not_a_rotation(R: np.ndarray, words: str) -> None:
+    with pytest.raises(ValueError, match=f"Sim3.R.*{words}" if words != "(3, 3)" else r"\(3, 3\)"):
+        Sim3(1.0, R, np.zeros(3))
+
+
+def test_sim3_refuses_non_finite_scale_and_translation() -> None:
+    with pytest.raises(ValueError, match="scale"):
+        Sim3(float("inf"), np.eye(3), np.zeros(3))
+    with pytest.raises(ValueError, match="Sim3.t.*finite"):
+        Sim3(1.0, np.eye(3), [0.0, np.nan, 0.0])
+
+
+def test_sim3_nearest_re_orthonormalises_a_numerically_composed_rotation() -> None:
+    R = random_rotation(np.random.default_rng(3))
+    drifted = R + 1e-4 * np.random.default_rng(4).normal(size=(3, 3))
+    with pytest.raises(ValueError, match="not orthonormal"):
+        Sim3(2.0, drifted, np.ones(3))
+    T = Sim3.nearest(2.0, drifted, np.ones(3))
+    np.testing.assert_allclose(T.R.T @ T.R, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(T.R, R, atol=1e-3)
+    with pytest.raises(ValueError, match="det"):
+        Sim3.nearest(1.0, np.diag([1.0, 1.0, -1.0]), np.zeros(3))
