@@ -8,10 +8,11 @@ from __future__ import annotations
 
 from fusion.align.axes import YawEstimate, analyse_file, rotation_for_yaw, write_rotated
 from fusion.align.chunk import YawParams
-from fusion.align.run import AlignOutputs, align_axes
+from fusion.align.run import AlignOutputs, SideOutputs, align_axes
 
 __all__ = [
     "AlignOutputs",
+    "SideOutputs",
     "YawEstimate",
     "YawParams",
     "align_axes",

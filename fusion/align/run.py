@@ -29,6 +29,30 @@ from fusion.types import Sim3
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True)
+class SideOutputs:
+    """Where :func:`align_axes` writes its report and its histogram figure."""
+
+    yaw_json: Path
+    histogram_png: Path
+
+    @classmethod
+    def named_after(cls, path: str | Path) -> SideOutputs:
+        """``NAME.yaw.json`` and ``NAME.yaw_histogram.png`` beside ``path`` (``NAME`` its name
+        without the extension; the output, or the input when only analysing), so alignments
+        into one folder each keep their own (as the CLI's :func:`fusion.cli_options.place_beside`
+        names a stage's side outputs)."""
+        p = Path(path)
+        return cls(p.with_name(f"{p.stem}.yaw.json"), p.with_name(f"{p.stem}.yaw_histogram.png"))
+
+    @classmethod
+    def in_folder(cls, folder: str | Path) -> SideOutputs:
+        """``yaw.json`` and ``yaw_histogram.png`` in a folder that holds one alignment (a
+        pipeline stage's own folder)."""
+        f = Path(folder)
+        return cls(f / "yaw.json", f / "yaw_histogram.png")
+
+
 @dataclass
 class AlignOutputs:
     """What :func:`align_axes` produced."""
@@ -45,19 +69,23 @@ class AlignOutputs:
 def align_axes(
     src: str | Path,
     dst: str | Path | None,
-    side_dir: str | Path,
     executor: LocalExecutor | DaskExecutor,
     *,
+    analyse_only: bool = False,
+    side: SideOutputs | None = None,
     params: YawParams | None = None,
     chunk_points: int = 1_000_000,
     min_confidence: float = 0.3,
     min_wall_cells: int = 20,
     pivot: tuple[float, float, float] | None = None,
 ) -> AlignOutputs:
-    """Find the building's yaw in ``src`` and (unless ``dst`` is None) write the rotated cloud.
+    """Find the building's yaw in ``src`` and write the rotated cloud to ``dst``.
 
-    Writes ``yaw.json`` and ``yaw_histogram.png`` into ``side_dir``. On a failure nothing is
-    written; the exception's message and ``diagnostics`` carry the figures.
+    With ``analyse_only`` (or no ``dst``) only the yaw is estimated. The report and the
+    histogram figure go to ``side``, by default named after ``dst`` (``aligned.las`` →
+    ``aligned.yaw.json``, ``aligned.yaw_histogram.png``; after ``src`` when there is no
+    ``dst``). On a failure nothing
+    is written; the exception's message and ``diagnostics`` carry the figures.
 
     Raises:
         InputError: malformed input.
@@ -66,8 +94,10 @@ def align_axes(
     src_p = Path(src)
     if dst is not None and Path(dst).resolve() == src_p.resolve():
         raise InputError(src_p, "output would overwrite the input; inputs are never modified")
-    side = Path(side_dir)
-    side.mkdir(parents=True, exist_ok=True)
+    side = side or SideOutputs.named_after(src_p if dst is None else dst)
+    side.yaw_json.parent.mkdir(parents=True, exist_ok=True)
+    if analyse_only:
+        dst = None
     params = params or YawParams()
     is_las = src_p.suffix.lower() in (".las", ".laz")
     cloud = None
@@ -93,10 +123,9 @@ def align_axes(
         "chunk_points": chunk_points,
     }
     check_estimate(src_p, est, min_confidence, min_wall_cells)
-    png = plot_yaw_histogram(est, side / "yaw_histogram.png", title=src_p.name)
-    yaw_json = side / "yaw.json"
-    if dst is not None and Path(dst).parent.resolve() == Path(side).resolve():
-        # Beside yaw.json (a stage's folder, written under a temporary name): relative.
+    png = plot_yaw_histogram(est, side.histogram_png, title=src_p.name)
+    if dst is not None and Path(dst).parent.resolve() == side.yaw_json.parent.resolve():
+        # Beside the report (e.g. a stage's folder, written under a temporary name): relative.
         report["output"] = Path(dst).name
     out = None
     if dst is not None:
@@ -117,5 +146,5 @@ def align_axes(
         report["points_written"] = written
         out = Path(dst)
     report["status"] = "ok"
-    write_json_atomic(yaw_json, report)
-    return AlignOutputs(est, T, centre, out, yaw_json, png, report)
+    write_json_atomic(side.yaw_json, report)
+    return AlignOutputs(est, T, centre, out, side.yaw_json, png, report)

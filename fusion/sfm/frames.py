@@ -5,7 +5,8 @@ in each window the frame with the highest sharpness (variance of the Laplacian o
 frame scaled to ``analysis_size``) is the candidate. A candidate is dropped when it has moved
 too little from the previous kept frame (median displacement of tracked corners, as a share of
 the image diagonal). The kept frames are written as JPEGs with EXIF (make "fusion frames",
-source video, frame time, and the focal length when it is known) plus ``frames.json``.
+source video, frame time, and the focal length when it is known); their metadata goes into
+``<folder>.frames.json`` beside the folder, so the folder holds only images.
 """
 
 from __future__ import annotations
@@ -18,13 +19,19 @@ from typing import Any
 
 import numpy as np
 
-from fusion.atomic import write_json_atomic
+from fusion.atomic import atomic_folder, write_json_atomic
 from fusion.errors import InputError
 from fusion.progress import track
 from fusion.sfm.options import FramesOptions
-from fusion.sfm.reconstruct import FRAMES_SIDECAR, atomic_folder
 
 log = logging.getLogger(__name__)
+
+
+def frames_sidecar(frames_dir: str | Path) -> Path:
+    """The metadata file of a folder of picked frames: ``<folder>.frames.json`` beside it
+    (inside, it would be a non-image among the photos that SfM reads)."""
+    folder = Path(frames_dir)
+    return folder.with_name(f"{folder.name}.frames.json")
 
 
 @dataclass
@@ -50,13 +57,15 @@ class FramesResult:
 
     Attributes:
         out_dir: the folder of frames.
+        summary_path: the metadata file beside it (:func:`frames_sidecar`).
         frames: file names written, in video order.
         indices: their frame numbers in the video.
         sharpness: their sharpness values.
-        summary: the content of ``frames.json``.
+        summary: the content of the metadata file.
     """
 
     out_dir: Path
+    summary_path: Path
     frames: list[str]
     indices: list[int]
     sharpness: list[float]
@@ -201,8 +210,9 @@ def extract_frames(
 ) -> FramesResult:
     """Decode ``video`` and write the picked frames as ``frame_NNNNNN.jpg`` into ``out_dir``.
 
-    ``out_dir`` also gets ``frames.json`` (source, fps, size, the picked frame numbers and
-    their sharpness); it is replaced only when complete.
+    The metadata (source, fps, size, the picked frame numbers and their sharpness) goes into
+    :func:`frames_sidecar` beside ``out_dir``, written after the folder is complete; an
+    existing ``out_dir`` is replaced only when it is empty or has that file beside it.
 
     Raises:
         InputError: the video is missing, cannot be decoded, has absurdly large frames, or
@@ -217,7 +227,7 @@ def extract_frames(
     written: list[tuple[str, Candidate]] = []
     windows = 0
     try:
-        with atomic_folder(final, FRAMES_SIDECAR) as tmp:
+        with atomic_folder(final, frames_sidecar(final)) as tmp:
 
             def counted() -> Iterator[Candidate]:
                 nonlocal windows
@@ -262,12 +272,13 @@ def extract_frames(
                 ],
                 "options": opts.model_dump(mode="json"),
             }
-            write_json_atomic(tmp / FRAMES_SIDECAR, summary)
     finally:
         cap.release()
+    write_json_atomic(frames_sidecar(final), summary)
     log.info("%s: wrote %d frames (%d windows) to %s", video, len(written), windows, final)
     return FramesResult(
         out_dir=final,
+        summary_path=frames_sidecar(final),
         frames=[n for n, _ in written],
         indices=[c.index for _, c in written],
         sharpness=[c.sharpness for _, c in written],

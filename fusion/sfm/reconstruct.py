@@ -16,25 +16,22 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import shutil
 import time
-import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fusion.errors import ConfigError, InputError, StageFailed
+from fusion.atomic import atomic_folder
+from fusion.errors import InputError, StageFailed
 from fusion.optional import optional_import
 from fusion.progress import track
+from fusion.sfm.frames import frames_sidecar
 from fusion.sfm.images import ImageInfo, list_images
 from fusion.sfm.options import SfmOptions
 
 log = logging.getLogger(__name__)
-
-FRAMES_SIDECAR = "frames.json"
-"""Written by :func:`fusion.sfm.frames.extract_frames` next to the frames it picks."""
 
 
 @dataclass
@@ -138,40 +135,6 @@ def _quiet_colmap() -> Iterator[None]:
         pycolmap.logging.minloglevel = before
 
 
-@contextlib.contextmanager
-def atomic_folder(final: Path, marker: str) -> Iterator[Path]:
-    """Yield a temporary sibling folder; on success it replaces ``final`` (renames only).
-
-    An existing ``final`` is replaced only when it is empty or an earlier output of the same
-    kind (it holds ``marker``), so a mistyped ``--out`` never deletes a user's folder.
-
-    Raises:
-        ConfigError: ``final`` exists and is something else.
-    """
-    if final.exists() and (
-        not final.is_dir() or (any(final.iterdir()) and not (final / marker).is_file())
-    ):
-        raise ConfigError(
-            f"output folder {final} exists and is not an earlier output (no {marker}); "
-            "refusing to replace it: choose a new or empty folder"
-        )
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.with_name(f".{final.name}.tmp-{uuid.uuid4().hex[:8]}")
-    tmp.mkdir()
-    try:
-        yield tmp
-        old = None
-        if final.exists():
-            old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
-            os.replace(final, old)
-        os.replace(tmp, final)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
 def reconstruct(
     images_dir: str | Path,
     out_dir: str | Path,
@@ -205,7 +168,7 @@ def reconstruct(
             expected="at least 2 overlapping images",
         )
     final = Path(out_dir)
-    with _quiet_colmap(), atomic_folder(final, "sfm_summary.json") as tmp:
+    with _quiet_colmap(), atomic_folder(final, final / "sfm_summary.json") as tmp:
         summary = _run(
             images_dir, infos, tmp, opts, opts.seed if opts.seed is not None else seed, progress
         )
@@ -230,7 +193,7 @@ def _run(
     from fusion.atomic import write_json_atomic
     from fusion.sfm.export import export_model
 
-    is_video = (images_dir / FRAMES_SIDECAR).is_file()
+    is_video = frames_sidecar(images_dir).is_file()
     names = [i.name for i in infos]
     shared = _shared_camera(infos, opts, is_video)
     matching = _matching_mode(infos, opts, is_video)

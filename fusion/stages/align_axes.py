@@ -9,7 +9,7 @@ from typing import ClassVar, Literal
 
 from pydantic import ConfigDict, Field
 
-from fusion.align import YawParams, align_axes
+from fusion.align import SideOutputs, YawParams, align_axes
 from fusion.config import ExecutorConfig, StageConfig
 from fusion.memory import MemoryPlan, executor_for, plan_for
 from fusion.parallel import make_executor
@@ -72,8 +72,8 @@ class AlignAxesStage(Stage):
             out = align_axes(
                 src,
                 dst,
-                ctx.out_dir,
                 executor,
+                side=SideOutputs.in_folder(ctx.out_dir),
                 params=cfg.yaw_params(),
                 chunk_points=memory.chunk_points,
                 min_confidence=cfg.min_confidence,

@@ -28,7 +28,7 @@ class FramesStage(Stage):
     summary = "pick sharp, well-spaced frames of a video (JPEGs for the sfm stage)"
 
     def run(self, ctx: StageContext) -> StageResult:
-        """Write the frames into ``<stage>/photos/``."""
+        """Write the frames into ``<stage>/photos/`` and their metadata beside that folder."""
         cfg = ctx.config
         assert isinstance(cfg, FramesConfig)
         opts = FramesOptions.model_validate(cfg.model_dump(include=set(FramesOptions.model_fields)))

@@ -35,7 +35,7 @@ def test_align_rotates_walls_onto_axes_and_keeps_every_field(room_las: Path, tmp
     before = _sha(room_las)
     out = tmp_path / "aligned.las"
     with LocalExecutor(2, 4) as ex:
-        res = align_axes(room_las, out, tmp_path, ex, chunk_points=60_000)
+        res = align_axes(room_las, out, ex, chunk_points=60_000)
     assert abs(res.estimate.yaw_deg - YAW) < 0.02
     assert _sha(room_las) == before  # the input is untouched
     src, dst = read_las(room_las), read_las(out)
@@ -49,9 +49,9 @@ def test_align_rotates_walls_onto_axes_and_keeps_every_field(room_las: Path, tmp
     with laspy.open(out) as r:
         meta = [v for v in r.header.vlrs if v.user_id == FUSION_VLR_USER_ID]
     assert json.loads(meta[0].record_data)["yaw_deg"] == pytest.approx(res.estimate.yaw_deg)
-    report = json.loads((tmp_path / "yaw.json").read_text())
+    report = json.loads((tmp_path / "aligned.las.yaw.json").read_text())
     assert report["status"] == "ok" and report["points_written"] == len(src)
-    assert (tmp_path / "yaw_histogram.png").stat().st_size > 1000
+    assert (tmp_path / "aligned.las.yaw_histogram.png").stat().st_size > 1000
     with LocalExecutor(0) as ex:
         again = analyse_file(out, YawParams(), ex)
     assert abs((again.yaw_deg + 45) % 90 - 45) < 0.02  # the walls now lie on the axes
@@ -71,11 +71,9 @@ def test_chunked_analysis_matches_one_chunk(room_las: Path) -> None:
 
 def test_local_and_dask_executors_give_identical_results(room_las: Path, tmp_path: Path):
     with LocalExecutor(2, 3) as ex:
-        local = align_axes(
-            room_las, tmp_path / "local.las", tmp_path / "l", ex, chunk_points=50_000
-        )
+        local = align_axes(room_las, tmp_path / "local.las", ex, chunk_points=50_000)
     with DaskExecutor(None, workers=2, max_in_flight=3) as ex:
-        dask = align_axes(room_las, tmp_path / "dask.las", tmp_path / "d", ex, chunk_points=50_000)
+        dask = align_axes(room_las, tmp_path / "dask.las", ex, chunk_points=50_000)
     assert local.estimate.yaw_deg == dask.estimate.yaw_deg
     np.testing.assert_array_equal(local.estimate.hist, dask.estimate.hist)
     assert _sha(tmp_path / "local.las") == _sha(tmp_path / "dask.las")

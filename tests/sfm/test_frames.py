@@ -4,6 +4,7 @@ picked frames register (frames + sfm stages run as a pipeline)."""
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import cv2
@@ -58,8 +59,10 @@ def test_sharp_frames_are_picked(blurred_video: tuple[Path, list[int]], tmp_path
         video, tmp_path / "frames", FramesOptions(spacing_frames=REPEAT), progress=False
     )
     assert out.indices == sharp
-    meta = json.loads((tmp_path / "frames" / "frames.json").read_text())
+    meta = json.loads((tmp_path / "frames.frames.json").read_text())
     assert meta["frames_written"] == len(sharp) and meta["source"] == "fusion frames"
+    assert out.summary_path == tmp_path / "frames.frames.json"
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == sorted(out.frames)
 
 
 def test_focal_length_goes_into_exif(blurred_video: tuple[Path, list[int]], tmp_path: Path) -> None:
@@ -100,7 +103,7 @@ def test_sequential_pairs_close_loops() -> None:
 
 
 def test_frames_and_sfm_stages_register_the_video(
-    blurred_video: tuple[Path, list[int]], tmp_path: Path
+    blurred_video: tuple[Path, list[int]], tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
     video, sharp = blurred_video
     config = {
@@ -110,7 +113,12 @@ def test_frames_and_sfm_stages_register_the_video(
             "sfm": {"camera_model": "PINHOLE"},
         },
     }
-    result = execute(plan_run(config), tmp_path / "run", progress=False)
+    with caplog.at_level(logging.WARNING):
+        result = execute(plan_run(config), tmp_path / "run", progress=False)
+    assert "not readable images" not in caplog.text
+    photos = tmp_path / "run" / "frames" / "photos"
+    assert {p.suffix for p in photos.iterdir()} == {".jpg"}  # the metadata lies beside them
+    assert (tmp_path / "run" / "frames" / "photos.frames.json").is_file()
     sfm = next(r for r in result.records if r.name == "sfm")
     assert sfm.metrics["images_given"] == len(sharp)
     assert sfm.metrics["images_registered"] == len(sharp)
