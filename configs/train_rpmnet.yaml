@@ -32,5 +32,6 @@ data:
   floor_probability: 0.6
   scene_probability: 0.35
   # clouds: [scans/site_a.laz]  # pairs cut from your own clouds too (see
-  # region_points: 8000         # data_samples/models/README.md); init_weights: a model to
-  #                             # fine-tune, e.g. data_samples/models/<model>.pt
+  # region_points: 8000         # fusion/registration/learned/weights/README.md);
+  #                             # init_weights: a model to fine-tune, e.g. rpmnet.pt (the
+  #                             # committed one) or a path to your own

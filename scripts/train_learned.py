@@ -5,7 +5,7 @@
         --out runs/train/rpmnet --resume --set time_budget_s=300
 
 Writes into the output folder: last.pt (resumable), best.pt (best validation loss; copy it to
-data_samples/models/<model>.pt to make it the default), log.csv, curves.png,
+fusion/registration/learned/weights/<model>.pt to make it the default), log.csv, curves.png,
 train_config.yaml. A held-out validation set (fixed seed) is scored every `val_every` steps.
 """
 

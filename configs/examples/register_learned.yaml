@@ -1,5 +1,6 @@
 # A learned registration: a small synthetic scene (one statue in a room), then the register
-# stage with the committed learned models (data_samples/models/, see its README.md):
+# stage with the committed learned models (fusion/registration/learned/weights/, see its
+# README.md):
 #   coarse: deepgmr (any rotation; DeepGMR-style learned Gaussian mixtures, then the pose
 #           that makes the photo cloud most likely under the LiDAR's mixture),
 #   fine:   rpmnet (RPM-Net-style soft matching), then point-to-point and point-to-plane ICP.

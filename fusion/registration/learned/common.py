@@ -7,6 +7,7 @@ similarity between the original frames here.
 
 from __future__ import annotations
 
+import importlib.resources
 from pathlib import Path
 
 import numpy as np
@@ -18,18 +19,31 @@ from fusion.types import F64, Sim3
 
 F32 = NDArray[np.float32]
 
-MODELS_DIR = Path(__file__).resolve().parents[3] / "data_samples" / "models"
-"""Where the committed models live: ``<repo>/data_samples/models`` (found from this file)."""
+MODELS_PACKAGE = "fusion.registration.learned"
+"""The package whose ``weights/`` folder holds the committed models (package data)."""
+
+
+def models_dir() -> Path:
+    """The folder of the committed models, found through ``importlib.resources`` (so it works
+    from an installed wheel as well as from the source tree)."""
+    folder = importlib.resources.files(MODELS_PACKAGE) / "weights"
+    if not isinstance(folder, Path):  # a zipped install: the files have no path of their own
+        raise InputError(
+            str(folder),
+            "the committed models are not files on disk",
+            expected="fusion installed as a regular (unzipped) package",
+        )
+    return folder
 
 
 def default_weights(model: str) -> Path:
     """The committed checkpoint of ``model`` (``deepgmr`` or ``rpmnet``): an absolute path."""
-    return MODELS_DIR / f"{model}.pt"
+    return models_dir() / f"{model}.pt"
 
 
 def resolve_weights(weights: str | None, model: str) -> Path:
     """The checkpoint file to load: ``weights`` (relative paths are tried against the working
-    directory, then the repository root) or the committed default.
+    directory, then the folder of the committed models) or the committed default.
 
     Raises:
         InputError: the file does not exist (names the paths tried).
@@ -40,12 +54,12 @@ def resolve_weights(weights: str | None, model: str) -> Path:
             raise InputError(
                 path,
                 "the committed model is missing",
-                expected=f"{model}.pt from the repository's data_samples/models "
+                expected=f"{model}.pt in the package's registration/learned/weights "
                 "(or set `weights:` to a checkpoint from scripts/train_learned.py)",
             )
         return path
     p = Path(weights).expanduser()
-    candidates = [p] if p.is_absolute() else [Path.cwd() / p, MODELS_DIR.parents[1] / p]
+    candidates = [p] if p.is_absolute() else [Path.cwd() / p, models_dir() / p]
     for c in candidates:
         if c.is_file():
             return c

@@ -25,8 +25,9 @@ def _refine_validator(value: Any, handler: Any) -> Any:
 
 class _LearnedConfig(RegistratorConfig):
     weights: str | None = None
-    """Checkpoint (a file from `scripts/train_learned.py`); null: the committed model in
-    `data_samples/models/<type>.pt`. Relative paths: the working directory, then the repo."""
+    """Checkpoint (a file from `scripts/train_learned.py`); null: the committed model
+    `<type>.pt` shipped in the package (`fusion/registration/learned/weights/`). Relative
+    paths: the working directory, then that folder."""
     device: Literal["auto", "cpu", "cuda"] = "auto"
     """Where the network runs; `auto`: CUDA when available, else the CPU."""
     points: int | None = Field(default=None, gt=16)

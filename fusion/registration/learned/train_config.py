@@ -42,11 +42,13 @@ class _TrainConfig(StrictModel):
     """Where training runs."""
     init_weights: str | None = None
     """Start from the weights of this checkpoint instead of a random network, e.g.
-    `data_samples/models/rpmnet.pt` to fine-tune the committed model on your own clouds
+    `fusion/registration/learned/weights/rpmnet.pt` (or just `rpmnet.pt`) to fine-tune the
+    committed model on your own clouds
     (`data.clouds`); its hyper-parameters replace `hparams`, except the ones that do not
     shape the network (`points`, `inference_points` and the iteration counts) where the
     config sets them, e.g. to go on training on denser clouds. Relative paths: the working
-    directory, then the repository. Ignored when resuming (`last.pt` holds the weights)."""
+    directory, then the committed models' folder. Ignored when resuming (`last.pt` holds the
+    weights)."""
     out_dir: str = "runs/train"
     """Output folder: `last.pt` (resumable), `best.pt` (best validation), `log.csv`,
     `curves.png`, `train_config.yaml`. The CLI's `--out` overrides it."""
