@@ -8,6 +8,7 @@ import functools
 import logging
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -139,6 +140,145 @@ def plot_log(csv_path: Path, png_path: Path) -> None:
     tmp.replace(png_path)
 
 
+@dataclass
+class _Run:
+    """The state of a training run that the loop advances and the checkpoints save."""
+
+    out: Path
+    cfg: TrainConfig
+    model: DeepGMR | RPMNet
+    opt: torch.optim.Optimizer
+    device: torch.device
+    step: int = 0
+    t0: float = 0.0
+    best: float = math.inf
+    losses: list[float] = field(default_factory=list)
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+    @property
+    def done(self) -> bool:
+        return self.step >= self.cfg.max_steps or self.elapsed_s >= self.cfg.time_budget_s
+
+
+def _initial_model(cfg: TrainConfig, resuming: bool) -> tuple[DeepGMR | RPMNet, TrainConfig]:
+    """A fresh network from ``cfg.hparams``, or the ``init_weights`` checkpoint's network with
+    its hyper-parameters (and the config's runtime ones); the config is updated to match."""
+    if cfg.init_weights is None:
+        model = build_model(cfg.hparams)
+        assert isinstance(model, DeepGMR | RPMNet)
+        return model, cfg
+    model, data = load_model(resolve_weights(cfg.init_weights, cfg.model), cfg.model)
+    kept = {k: getattr(cfg.hparams, k) for k in cfg.hparams.model_fields_set & RUNTIME_HPARAMS}
+    hp = type(cfg.hparams).model_validate({**data["hparams"], **kept})
+    cfg = cfg.model_copy(update={"hparams": hp})
+    assert isinstance(model, DeepGMR | RPMNet)
+    model.hp = hp  # type: ignore[assignment]
+    model.train()
+    if not resuming:
+        log.info("starting from the weights of %s (step %d)", cfg.init_weights, data["step"])
+    return model, cfg
+
+
+def _start(cfg: TrainConfig, out: Path, resume: bool) -> _Run:
+    """Build the network and optimiser, restoring ``last.pt`` when resuming (else starting a
+    new ``log.csv``), and write ``train_config.yaml``."""
+    from fusion.registration.learned.registrator import select_device
+
+    torch.set_num_threads(cfg.threads)
+    device = select_device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    resuming = resume and (out / "last.pt").is_file()
+    # init_weights gives the network's shape, also when resuming (last.pt has it too)
+    model, cfg = _initial_model(cfg, resuming)
+    model = model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
+    run = _Run(out, cfg, model, opt, device)
+    elapsed0 = 0.0
+    if resuming:
+        data = read_checkpoint(out / "last.pt", cfg.model)
+        model.load_state_dict(data["state_dict"])
+        opt.load_state_dict(data["optimizer"])
+        run.step, elapsed0 = int(data["step"]), float(data["elapsed_s"])
+        run.best = float(data.get("best_val_loss", math.inf))
+        log.info("resumed %s at step %d (%.0f s)", cfg.model, run.step, elapsed0)
+    else:
+        with (out / "log.csv").open("w", newline="") as f:
+            csv.writer(f).writerow(LOG_FIELDS)
+    (out / "train_config.yaml").write_text(
+        yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
+    )
+    run.t0 = time.perf_counter() - elapsed0
+    return run
+
+
+def _validation_batches(run: _Run) -> list[list[torch.Tensor]]:
+    """The fixed held-out pairs (``val_seed``), as network batches on the run's device."""
+    cfg = run.cfg
+    val_rng = np.random.default_rng([cfg.val_seed, 1])
+    val_pairs = held_out_pairs(cfg.val_pairs, cfg.data, cfg.val_seed)
+    bs = cfg.batch_size
+    return [
+        _tensors(network_batch(val_pairs[i : i + bs], cfg.hparams.points, val_rng), run.device)
+        for i in range(0, len(val_pairs), bs)
+    ]
+
+
+def _train_step(run: _Run, pool: ObjectPool | None) -> float:
+    """One optimiser step on a batch of fresh pairs (cosine-decayed learning rate, clipped
+    gradients; a non-finite loss is skipped). Returns the learning rate used."""
+    cfg = run.cfg
+    frac = max(run.step / cfg.max_steps, run.elapsed_s / cfg.time_budget_s)
+    lr = cfg.learning_rate * (0.1 + 0.45 * (1 + math.cos(math.pi * min(frac, 1.0))))
+    for g in run.opt.param_groups:
+        g["lr"] = lr
+    rng = np.random.default_rng([cfg.seed, run.step])
+    objects = functools.partial(pool.draw, step=run.step) if pool else None
+    pairs = [make_pair(rng, cfg.data, objects) for _ in range(cfg.batch_size)]
+    xs, xt, s_gt, R_gt, t_gt = _tensors(network_batch(pairs, cfg.hparams.points, rng), run.device)
+    loss, *_ = _forward(run.model, cfg, xs, xt, (s_gt, R_gt, t_gt), train=True)
+    run.opt.zero_grad()
+    if torch.isfinite(loss):
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(run.model.parameters(), cfg.grad_clip)
+        run.opt.step()
+        run.losses.append(loss.item())
+    run.step += 1
+    return lr
+
+
+def _validate_and_save(run: _Run, val_batches: list[list[torch.Tensor]], lr: float) -> float:
+    """Score the held-out set, append a row to ``log.csv``, save ``best.pt`` when the
+    validation loss improved and ``last.pt`` always, and redraw ``curves.png``. Returns the
+    mean training loss since the previous validation."""
+    cfg, out = run.cfg, run.out
+    cfg_dict = cfg.model_dump(mode="json")
+    run.metrics = metrics = evaluate(run.model, cfg, val_batches)
+    elapsed = run.elapsed_s
+    row = {
+        "step": run.step,
+        "elapsed_s": round(elapsed, 1),
+        "lr": lr,
+        "train_loss": float(np.mean(run.losses)) if run.losses else float("nan"),
+        **metrics,
+    }
+    run.losses = []
+    with (out / "log.csv").open("a", newline="") as f:
+        csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
+    saved: dict[str, Any] = {"train_config": cfg_dict, "step": run.step}
+    if metrics["val_loss"] < run.best:
+        run.best = metrics["val_loss"]
+        metrics_at_best = {**metrics, "elapsed_s": elapsed}
+        save_checkpoint(out / "best.pt", run.model, cfg.hparams, **saved, metrics=metrics_at_best)
+    extra = {"optimizer": run.opt.state_dict(), "elapsed_s": elapsed, "best_val_loss": run.best}
+    save_checkpoint(out / "last.pt", run.model, cfg.hparams, **saved, metrics=metrics, extra=extra)
+    plot_log(out / "log.csv", out / "curves.png")
+    return float(row["train_loss"])
+
+
 def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> dict[str, Any]:
     """Train ``cfg.model`` until ``max_steps`` or ``time_budget_s``; writes ``last.pt``,
     ``best.pt``, ``log.csv``, ``curves.png`` and ``train_config.yaml`` into ``out_dir``.
@@ -148,131 +288,39 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, resume: bool = False) -> dic
     Raises:
         InputError: ``resume`` with an unreadable or mismatched ``last.pt``.
     """
-    from fusion.registration.learned.registrator import select_device
+    from tqdm.auto import tqdm
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(cfg.threads)
-    device = select_device(cfg.device)
-    torch.manual_seed(cfg.seed)
-    resuming = resume and (out / "last.pt").is_file()
-    if cfg.init_weights is not None:  # its shape, also when resuming (last.pt has it too)
-        model, data = load_model(resolve_weights(cfg.init_weights, cfg.model), cfg.model)
-        kept = {k: getattr(cfg.hparams, k) for k in cfg.hparams.model_fields_set & RUNTIME_HPARAMS}
-        hp = type(cfg.hparams).model_validate({**data["hparams"], **kept})
-        cfg = cfg.model_copy(update={"hparams": hp})
-        assert isinstance(model, DeepGMR | RPMNet)
-        model.hp = hp  # type: ignore[assignment]
-        model.train()
-        if not resuming:
-            log.info("starting from the weights of %s (step %d)", cfg.init_weights, data["step"])
-    else:
-        model = build_model(cfg.hparams)
-    model = model.to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
-    step, elapsed0, best = 0, 0.0, math.inf
-    cfg_dict = cfg.model_dump(mode="json")
-    csv_path = out / "log.csv"
-    if resuming:
-        data = read_checkpoint(out / "last.pt", cfg.model)
-        model.load_state_dict(data["state_dict"])
-        opt.load_state_dict(data["optimizer"])
-        step, elapsed0 = int(data["step"]), float(data["elapsed_s"])
-        best = float(data.get("best_val_loss", math.inf))
-        log.info("resumed %s at step %d (%.0f s)", cfg.model, step, elapsed0)
-    else:
-        with csv_path.open("w", newline="") as f:
-            csv.writer(f).writerow(LOG_FIELDS)
-    (out / "train_config.yaml").write_text(yaml.safe_dump(cfg_dict, sort_keys=False))
-    val_rng = np.random.default_rng([cfg.val_seed, 1])
-    val_pairs = held_out_pairs(cfg.val_pairs, cfg.data, cfg.val_seed)
-    bs = cfg.batch_size
-    val_batches = [
-        _tensors(network_batch(val_pairs[i : i + bs], cfg.hparams.points, val_rng), device)
-        for i in range(0, len(val_pairs), bs)
-    ]
+    run = _start(cfg, out, resume)
+    cfg = run.cfg
+    val_batches = _validation_batches(run)
     # objects are shared among pairs only to spread the cost of their symmetry search
     pool = ObjectPool(cfg.data, cfg.seed) if cfg.data.symmetry_points else None
-    t0 = time.perf_counter() - elapsed0
-    losses: list[float] = []
-    metrics: dict[str, float] = {}
-    from tqdm.auto import tqdm
-
     bar = tqdm(
         total=cfg.max_steps,
-        initial=step,
+        initial=run.step,
         desc=f"train {cfg.model}",
         unit="step",
         disable=not progress_enabled(),
         dynamic_ncols=True,
     )
-    model.train()
-    while step < cfg.max_steps and time.perf_counter() - t0 < cfg.time_budget_s:
-        frac = max(step / cfg.max_steps, (time.perf_counter() - t0) / cfg.time_budget_s)
-        lr = cfg.learning_rate * (0.1 + 0.45 * (1 + math.cos(math.pi * min(frac, 1.0))))
-        for g in opt.param_groups:
-            g["lr"] = lr
-        rng = np.random.default_rng([cfg.seed, step])
-        objects = functools.partial(pool.draw, step=step) if pool else None
-        pairs = [make_pair(rng, cfg.data, objects) for _ in range(bs)]
-        xs, xt, s_gt, R_gt, t_gt = _tensors(network_batch(pairs, cfg.hparams.points, rng), device)
-        loss, *_ = _forward(model, cfg, xs, xt, (s_gt, R_gt, t_gt), train=True)
-        opt.zero_grad()
-        if torch.isfinite(loss):
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-            opt.step()
-            losses.append(loss.item())
-        step += 1
+    run.model.train()
+    while not run.done:
+        lr = _train_step(run, pool)
         bar.update(1)
-        done = step >= cfg.max_steps or time.perf_counter() - t0 >= cfg.time_budget_s
-        if step % cfg.val_every == 0 or done:
-            metrics = evaluate(model, cfg, val_batches)
-            elapsed = time.perf_counter() - t0
-            row = {
-                "step": step,
-                "elapsed_s": round(elapsed, 1),
-                "lr": lr,
-                "train_loss": float(np.mean(losses)) if losses else float("nan"),
-                **metrics,
-            }
-            losses = []
-            with csv_path.open("a", newline="") as f:
-                csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
-            bar.set_postfix(
-                loss=f"{row['train_loss']:.4f}", val_rot=f"{metrics['val_rot_median_deg']:.1f}"
-            )
-            if metrics["val_loss"] < best:
-                best = metrics["val_loss"]
-                save_checkpoint(
-                    out / "best.pt",
-                    model,
-                    cfg.hparams,
-                    train_config=cfg_dict,
-                    step=step,
-                    metrics={**metrics, "elapsed_s": elapsed},
-                )
-            save_checkpoint(
-                out / "last.pt",
-                model,
-                cfg.hparams,
-                train_config=cfg_dict,
-                step=step,
-                metrics=metrics,
-                extra={"optimizer": opt.state_dict(), "elapsed_s": elapsed, "best_val_loss": best},
-            )
-            plot_log(csv_path, out / "curves.png")
+        if run.step % cfg.val_every == 0 or run.done:
+            train_loss = _validate_and_save(run, val_batches, lr)
+            val_rot = run.metrics["val_rot_median_deg"]
+            bar.set_postfix(loss=f"{train_loss:.4f}", val_rot=f"{val_rot:.1f}")
     bar.close()
-    best_metrics = (
-        read_checkpoint(out / "best.pt", cfg.model)["metrics"]
-        if (out / "best.pt").is_file()
-        else metrics
-    )
+    best = out / "best.pt"
+    best_metrics = read_checkpoint(best, cfg.model)["metrics"] if best.is_file() else run.metrics
     return {
         "model": cfg.model,
-        "steps": step,
-        "elapsed_s": time.perf_counter() - t0,
-        "parameters": count_parameters(model),
+        "steps": run.step,
+        "elapsed_s": run.elapsed_s,
+        "parameters": count_parameters(run.model),
         "best": best_metrics,
-        "last": metrics,
+        "last": run.metrics,
     }
