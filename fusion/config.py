@@ -49,8 +49,8 @@ class ExecutorConfig(StrictModel):
     address: str | None = None
     """Dask scheduler address (e.g. `tcp://host:8786`); empty starts a LocalCluster."""
     start_method: Literal["auto", "fork", "forkserver", "spawn"] = "auto"
-    """How local workers start: `auto` forks on Linux (milliseconds; workers only run numpy
-    kernels), `forkserver` or `spawn` start clean interpreters (about 0.5 s)."""
+    """How local workers start: `auto` forks on Linux (no start-up cost; workers only run
+    numpy kernels), `forkserver` or `spawn` start clean interpreters (each imports fusion)."""
     retries: int = Field(default=2, ge=0)
     """Extra tries of a chunk whose worker failed or died."""
     max_memory: int | None = None

@@ -6,7 +6,7 @@ A chunked stage's peak memory is estimated, before it starts, as::
                       + chunk × bytes_per_point                      (the chunk being written)
 
 ``held`` is what the stage keeps whole (the fused voxel table, the clip reference cloud);
-``bytes_per_point`` was measured per stage (tracemalloc peaks at two chunk sizes, rounded up).
+``bytes_per_point`` is each stage's peak allocation per chunk point, rounded up.
 Given a budget, the chunk size is lowered first (down to :data:`MIN_CHUNK_POINTS`), then the
 tasks in flight (down to 1); if even that does not fit, :class:`ResourceError` is raised before
 the stage writes anything. The figures are rough (±50 %): a budget, not a guarantee.

@@ -180,7 +180,7 @@ def _group_indices(axes: list[tuple[F64, int, int]]) -> tuple[I64, I64, int]:
     with their least and greatest value.
 
     Fast path: the chunk's bounding box of voxels is numbered densely (``lin``) and each point's
-    index packed below ``lin`` into one int64, so a plain ``np.sort`` (SIMD, several times faster
+    index packed below ``lin`` into one int64, so a plain ``np.sort`` (no index array to carry, cheaper
     than ``argsort``) yields both the order and the groups. The dense numbering preserves the
     order of the packed keys. Chunks whose box is too large fall back to ``argsort``.
     """

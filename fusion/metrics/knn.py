@@ -85,7 +85,7 @@ def knn_distances(xyz: F64, k: int = 50, *, chunk_points: int = 200_000) -> tupl
 
 
 def knn_stats(xyz: F64, k: int = 50, *, chunk_points: int = 200_000) -> KnnStats:
-    """:class:`KnnStats` of a cloud (k = 50 by default, as in the seed study)."""
+    """:class:`KnnStats` of a cloud (k = 50 by default)."""
     mean, first, kth = knn_distances(xyz, k, chunk_points=chunk_points)
     with np.errstate(divide="ignore"):
         density = k / (4.0 / 3.0 * math.pi * kth**3)

@@ -65,8 +65,8 @@ def oriented_box(xyz: ArrayLike, *, trim: float = 0.0, step_deg: float = 0.25) -
 
 
 def size_errors(measured: ArrayLike, true: ArrayLike) -> list[dict[str, float]]:
-    """Per dimension: measured, true, absolute and percentage difference (as the seed's
-    Table 2)."""
+    """Per dimension: measured, true, absolute and percentage difference (the columns of the
+    report's size table)."""
     m = np.asarray(measured, dtype=np.float64)
     t = np.asarray(true, dtype=np.float64)
     return [

@@ -17,7 +17,7 @@ class MetricsConfig(StageConfig):
 
     type: str = "metrics"
     k: int = Field(default=50, gt=0)
-    """Neighbours of the kNN distance statistics (the seed study uses 50)."""
+    """Neighbours of the kNN distance statistics."""
     feature_k: int = Field(default=20, ge=3)
     """Neighbours of the covariance (eigenvalue) features."""
     max_points: int = Field(default=500_000, ge=0)

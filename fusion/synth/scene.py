@@ -12,9 +12,8 @@ Layout of ``out_dir``::
     truth.json           seed, frames, T_lidar_photo, objects, cameras, statistics, file names
 
 The demo scene (``SceneSpec()``: 2.5 M LiDAR points from 3 stations at 0.25°, 24 photos of
-800×600 with 2×2 supersampling, 303 k photo-cloud points) takes about 32 s on a 2-core machine
-(2.6 s LiDAR incl. LAZ writing, 29 s photos at ~1.2 s each; peak memory ~0.6 GB). Rendering
-dominates: time grows with ``photos.count × width × height × supersample²``.
+800×600 with 2×2 supersampling, 303 k photo-cloud points) is dominated by rendering: time grows
+with ``photos.count × width × height × supersample²``.
 """
 
 from __future__ import annotations
@@ -151,7 +150,7 @@ def generate_scene(spec: SceneSpec, out_dir: str | Path, *, progress: bool = Tru
     """Build the scene of ``spec`` and write its LiDAR scan, photos, photo cloud and truth.
 
     Deterministic: the same spec (seed included) gives identical files (timings aside).
-    The default spec takes about 32 s on a 2-core machine (see the module docstring).
+    Rendering the photos dominates the time (see the module docstring).
 
     Args:
         spec: the scene spec (``SceneSpec.model_validate(dict_from_yaml)``).

@@ -292,7 +292,7 @@ class GeorefSpec(_Spec):
 
 class SceneSpec(_Spec):
     """A whole synthetic scene. ``SceneSpec()`` is the demo scene (about 2.5 M LiDAR points
-    from 3 stations and 24 photos of 800×600; about 32 s to generate on 2 cores)."""
+    from 3 stations and 24 photos of 800×600)."""
 
     seed: int = Field(default=0, ge=0)
     """Seed of every random choice (textures, noise, camera jitter, `T_lidar_photo`)."""
