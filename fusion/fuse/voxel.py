@@ -180,9 +180,9 @@ def _group_indices(axes: list[tuple[F64, int, int]]) -> tuple[I64, I64, int]:
     with their least and greatest value.
 
     Fast path: the chunk's bounding box of voxels is numbered densely (``lin``) and each point's
-    index packed below ``lin`` into one int64, so a plain ``np.sort`` (no index array to carry, cheaper
-    than ``argsort``) yields both the order and the groups. The dense numbering preserves the
-    order of the packed keys. Chunks whose box is too large fall back to ``argsort``.
+    index packed below ``lin`` into one int64, so a plain ``np.sort`` (no index array to
+    carry, cheaper than ``argsort``) yields both the order and the groups. The dense numbering
+    preserves the order of the packed keys. Chunks whose box is too large fall back to ``argsort``.
     """
     q = [a[0] for a in axes]
     n = len(q[0])
