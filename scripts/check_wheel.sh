@@ -42,23 +42,29 @@ case "$installed" in
 esac
 
 "$venv_py" - <<'PY'
-# A small pair: points on the walls and floor of a room with a box in it (target, metres),
-# and the same surfaces resampled, turned by 40° about z, scaled by 0.5 and moved (source).
+# A small pair: a room open on one side (so no turn maps it onto itself) with a block in one
+# corner (target, metres), and the same surfaces resampled, turned by 40° about z, scaled by
+# 0.5 and moved (source).
 import numpy as np
 from fusion.io import write_cloud
 from fusion.types import Cloud, Sim3
 
 rng = np.random.default_rng(0)
 
+
 def room(n: int) -> np.ndarray:
-    u = rng.uniform(0, 1, (n, 2))
     side = rng.integers(0, 6, n)
-    x = np.where(side == 0, 0.0, np.where(side == 1, 6.0, u[:, 0] * 6))
-    y = np.where(side == 2, 0.0, np.where(side == 3, 4.0, u[:, 1] * 4))
-    z = np.where(side < 4, rng.uniform(0, 2.5, n), 0.0)
-    box = side == 5
-    x[box], y[box], z[box] = 1 + u[box, 0], 1.0, u[box, 1] * 1.2
-    return np.c_[x, y, z]
+    u, v, h = rng.uniform(0, 1, n), rng.uniform(0, 1, n), rng.uniform(0, 2.5, n)
+    walls = {0: (0 * u, 4 * v, h), 1: (6 * u, 0 * v, h), 2: (6 * u, 0 * v + 4, h)}
+    xyz = np.c_[6 * u, 4 * v, 0 * h]  # side 3: the floor
+    for k, (x, y, z) in walls.items():
+        xyz[side == k] = np.c_[x, y, z][side == k]
+    block = side >= 4  # a 1.5 x 1 x 1.2 m block against the wall x = 0, y = 0
+    xyz[block] = np.c_[1.5 * u, 1.0 + 0 * v, 1.2 * v][block]
+    top = block & (side == 5)
+    xyz[top] = np.c_[1.5 * u, 1.0 * v, 1.2 + 0 * v][top]
+    return xyz
+
 
 T_source_target = Sim3.from_yaw(np.radians(40.0)) @ Sim3(0.5, np.eye(3), [1.0, -2.0, 0.3])
 write_cloud("target.ply", Cloud(xyz=room(6000)))
@@ -70,14 +76,20 @@ t2=$SECONDS
 echo "fusion register --coarse deepgmr ran in $((SECONDS - t2)) s"
 "$venv_py" - "$installed" <<'PY'
 # The registration's report names the checkpoint each learned step loaded.
-import re, sys
+import json
+import re
+import sys
 from pathlib import Path
 
 installed = Path(sys.argv[1])
 text = Path("reg/registration.json").read_text()
 loaded = sorted(set(re.findall(r'"([^"]*deepgmr\.pt)"', text)))
 print("deepgmr weights loaded from:", *loaded)
-ok = loaded and all(Path(p).is_relative_to(installed) for p in loaded)
-sys.exit(0 if ok else "FAIL: the weights did not come from the installed package")
+if not loaded or not all(Path(p).is_relative_to(installed) for p in loaded):
+    sys.exit("FAIL: the weights did not come from the installed package")
+T = json.loads(text)["T_target_source"]
+print(f"scale {T['scale']:.5f} (true 2), rotation {json.loads(text)['rotation_deg']:.3f}° (true 40)")
+if abs(T["scale"] - 2.0) > 0.02:
+    sys.exit("FAIL: the registration did not recover the scale")
 PY
 echo "OK in $((SECONDS - t0)) s: the installed wheel registers with its committed deepgmr model"

@@ -66,7 +66,7 @@ def test_default_weights_are_the_committed_models() -> None:
 
     for name in ("deepgmr", "rpmnet"):
         path = default_weights(name)
-        assert path.is_file() and path.parent.name == "models"
+        assert path.is_file() and path.parent.name == "weights"
         assert path.stat().st_size < 5_000_000
         reg = build_registrator({"type": name})
         assert Path(reg.weights) == path  # type: ignore[attr-defined]
