@@ -11,6 +11,7 @@ programming errors (:data:`PROGRAMMING_ERRORS`) are not retried and surface unch
 
 from __future__ import annotations
 
+import itertools
 import logging
 import multiprocessing as mp
 import sys
@@ -130,14 +131,9 @@ class LocalExecutor:
             return
         pending: deque[_Slot[T]] = deque()
         it = iter(enumerate(tasks))
-        exhausted = False
         while True:
-            while not exhausted and len(pending) < self.max_in_flight:
-                nxt = next(it, None)
-                if nxt is None:
-                    exhausted = True
-                    break
-                pending.append(_Slot(nxt[0], nxt[1], self._get_pool().submit(fn, nxt[1])))
+            for i, task in itertools.islice(it, self.max_in_flight - len(pending)):
+                pending.append(_Slot(i, task, self._get_pool().submit(fn, task)))
             if not pending:
                 return
             head = pending[0]
@@ -243,13 +239,8 @@ class DaskExecutor:
         """Yield ``fn(task)`` in task order; at most ``max_in_flight`` tasks outstanding."""
         pending: deque[tuple[T, Any]] = deque()
         it = iter(tasks)
-        exhausted = False
         while True:
-            while not exhausted and len(pending) < self.max_in_flight:
-                task = next(it, _END)
-                if task is _END:
-                    exhausted = True
-                    break
+            for task in itertools.islice(it, self.max_in_flight - len(pending)):
                 fut = self.client.submit(fn, task, pure=False, retries=self.retries)
                 pending.append((task, fut))
             if not pending:
@@ -276,9 +267,6 @@ class DaskExecutor:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-_END: Any = object()
 
 
 def make_executor(config: ExecutorConfig) -> LocalExecutor | DaskExecutor:

@@ -15,7 +15,6 @@ with the registration) or from ``truth.json`` (poses in lidar_local, mapped by t
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,21 +22,10 @@ from typing import Any
 import numpy as np
 
 from fusion.errors import InputError
+from fusion.io._common import read_json_object
 from fusion.types import CameraView, Sim3
 
 TRUTH_FORMAT = "fusion.synth.truth/1"
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise InputError(path, "file does not exist")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(path, f"not readable JSON: {exc}") from exc
-    if not isinstance(data, dict):
-        raise InputError(path, "expected a JSON object at the top level")
-    return data
 
 
 def _is_truth(data: dict[str, Any]) -> bool:
@@ -57,7 +45,7 @@ def load_transform(path: str | Path) -> Sim3:
         InputError: missing or unreadable file, or neither format.
     """
     p = Path(path)
-    data = _read_json(p)
+    data = read_json_object(p)
     try:
         if _is_truth(data):
             return _offset_transform(data) @ Sim3.from_dict(data["T_lidar_photo"])
@@ -118,7 +106,7 @@ def load_cameras(
         InputError: unreadable files, no cameras, or a cameras.json without a registration.
     """
     p = Path(path)
-    data = _read_json(p)
+    data = read_json_object(p)
     try:
         if _is_truth(data):
             T = _offset_transform(data)

@@ -1,11 +1,13 @@
-"""Helpers shared by the readers: opening files with a clear error, colour conversion."""
+"""Helpers shared by the readers: opening files with a clear error, JSON objects, colour
+conversion."""
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -13,6 +15,43 @@ from fusion.errors import InputError
 from fusion.types import U8
 
 log = logging.getLogger(__name__)
+
+
+def storable_values(values: np.ndarray) -> np.ndarray:
+    """Attribute values in a dtype that point-cloud formats store: booleans as uint8, floats
+    narrower than 32 bits as float32, anything else unchanged."""
+    if values.dtype.kind == "b":
+        return values.astype(np.uint8)
+    if values.dtype.kind == "f" and values.dtype.itemsize < 4:
+        return values.astype(np.float32)
+    return values
+
+
+def unstorable_attribute(path: Path, name: str, dtype: np.dtype, fmt: str) -> InputError:
+    """The error for an attribute whose dtype the format ``fmt`` cannot store."""
+    return InputError(
+        path,
+        f"attribute {name!r} has dtype {dtype}, which {fmt} cannot store",
+        field=f"attributes.{name}",
+        expected="a bool, integer or float dtype",
+    )
+
+
+def read_json_object(path: Path) -> dict[str, Any]:
+    """A JSON file whose top level is an object.
+
+    Raises:
+        InputError: the file is missing, unreadable, not JSON, or not an object.
+    """
+    if not path.is_file():
+        raise InputError(path, "file does not exist")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"not readable JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise InputError(path, "expected a JSON object at the top level")
+    return data
 
 
 def to_uint8_colour(channels: Sequence[np.ndarray]) -> U8:

@@ -26,7 +26,12 @@ import numpy as np
 
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
-from fusion.io._common import open_binary, to_uint8_colour
+from fusion.io._common import (
+    open_binary,
+    storable_values,
+    to_uint8_colour,
+    unstorable_attribute,
+)
 from fusion.io._registry import register_reader, register_writer
 from fusion.types import Cloud
 
@@ -491,19 +496,11 @@ def _cloud_from_columns(path: Path, header: PcdHeader, columns: list[np.ndarray]
 
 def _field_for(path: Path, name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
     """PCD TYPE letter (with SIZE from the dtype) and the values to write for an attribute."""
+    values = storable_values(values)
     dt = values.dtype
-    if dt.kind == "b":
-        return "U", values.astype(np.uint8)
-    if dt.kind == "f" and dt.itemsize < 4:
-        return "F", values.astype(np.float32)
     if dt.kind in "iuf" and dt.itemsize in _VALID_SIZES[dt.kind.upper()]:
         return {"i": "I", "u": "U", "f": "F"}[dt.kind], values
-    raise InputError(
-        path,
-        f"attribute {name!r} has dtype {dt}, which PCD cannot store",
-        field=f"attributes.{name}",
-        expected="a bool, integer or float dtype",
-    )
+    raise unstorable_attribute(path, name, dt, "PCD")
 
 
 def _output_columns(path: Path, cloud: Cloud, float32: bool) -> list[tuple[str, str, np.ndarray]]:

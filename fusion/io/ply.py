@@ -32,7 +32,12 @@ import numpy as np
 
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
-from fusion.io._common import open_binary, to_uint8_colour
+from fusion.io._common import (
+    open_binary,
+    storable_values,
+    to_uint8_colour,
+    unstorable_attribute,
+)
 from fusion.io._registry import register_reader, register_writer
 from fusion.types import Cloud
 
@@ -180,27 +185,27 @@ def _ply_dtype(path: Path, type_name: str, where: str) -> np.dtype[Any]:
 def _parse_property(path: Path, tokens: list[str], element: str) -> PlyProperty:
     where = f"header.element {element}"
     if tokens and tokens[0] == "list":
-        if len(tokens) != 4:
-            raise InputError(
-                path,
-                f"malformed list property 'property {' '.join(tokens)}'",
-                field=where,
-                expected="'property list <count type> <item type> <name>'",
-            )
+        _expect_tokens(path, tokens, where, "list <count type> <item type> <name>")
         count_dtype = _ply_dtype(path, tokens[1], where)
         if count_dtype.kind not in "iu":
             raise InputError(
                 path, f"list length type {tokens[1]!r} is not an integer type", field=where
             )
         return PlyProperty(tokens[3], _ply_dtype(path, tokens[2], where), count_dtype)
-    if len(tokens) != 2:
+    _expect_tokens(path, tokens, where, "<type> <name>")
+    return PlyProperty(tokens[1], _ply_dtype(path, tokens[0], where))
+
+
+def _expect_tokens(path: Path, tokens: list[str], where: str, form: str) -> None:
+    """Refuse a property line whose words do not match ``property <form>``."""
+    if len(tokens) != len(form.split()):
+        what = "list property" if tokens[:1] == ["list"] else "property"
         raise InputError(
             path,
-            f"malformed property 'property {' '.join(tokens)}'",
+            f"malformed {what} 'property {' '.join(tokens)}'",
             field=where,
-            expected="'property <type> <name>'",
+            expected=f"'property {form}'",
         )
-    return PlyProperty(tokens[1], _ply_dtype(path, tokens[0], where))
 
 
 class _HeaderBuilder:
@@ -601,11 +606,8 @@ def _splat_cloud(
 
 def _attribute_code(path: Path, name: str, values: np.ndarray) -> tuple[str, np.ndarray]:
     """The numpy type code written for an attribute, and the values cast to it."""
+    values = storable_values(values)
     dt = values.dtype
-    if dt.kind == "b":
-        return "u1", values.astype(np.uint8)
-    if dt.kind == "f" and dt.itemsize < 4:
-        return "f4", values.astype(np.float32)
     if dt.kind in "iu" and dt.itemsize == 8:
         small = np.dtype(f"{dt.kind}4")
         info = np.iinfo(small)
@@ -615,12 +617,7 @@ def _attribute_code(path: Path, name: str, values: np.ndarray) -> tuple[str, np.
         return "f8", values.astype(np.float64)
     code = f"{dt.kind}{dt.itemsize}"
     if code not in _WRITE_TYPES:
-        raise InputError(
-            path,
-            f"attribute {name!r} has dtype {dt}, which PLY cannot store",
-            field=f"attributes.{name}",
-            expected="a bool, integer or float dtype",
-        )
+        raise unstorable_attribute(path, name, dt, "PLY")
     return code, values
 
 

@@ -17,6 +17,7 @@ import shutil
 import uuid
 from pathlib import Path
 
+from fusion.atomic import fsync_path
 from fusion.pipeline.cache import load_record, record_intact
 
 log = logging.getLogger(__name__)
@@ -29,14 +30,6 @@ def new_version(run_dir: Path, name: str) -> Path:
     path = run_dir / f".{name}.v-{uuid.uuid4().hex[:8]}"
     path.mkdir()
     return path
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def publish(run_dir: Path, name: str, version: Path) -> None:
@@ -53,7 +46,7 @@ def publish(run_dir: Path, name: str, version: Path) -> None:
         with contextlib.suppress(FileNotFoundError):
             tmp_link.unlink()
         raise
-    _fsync_dir(run_dir)
+    fsync_path(run_dir)
     remove_leftovers(run_dir, name)
 
 

@@ -7,7 +7,6 @@ holding truth.json.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from fusion.errors import InputError
+from fusion.io._common import read_json_object
 from fusion.synth.lidar import LidarStats, station_origins
 from fusion.synth.meshes import CLASS_BUILDING, CLASS_GROUND, CLASS_OBJECT
 from fusion.synth.photo_cloud import PhotoCloudTruth
@@ -145,13 +145,8 @@ def load_truth(path: str | Path) -> SceneTruth:
     p = Path(path)
     if p.is_dir():
         p = p / "truth.json"
-    if not p.exists():
-        raise InputError(p, "file does not exist")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(p, f"not readable JSON: {exc}") from exc
-    if not isinstance(data, dict) or data.get("format") != TRUTH_FORMAT:
+    data = read_json_object(p)
+    if data.get("format") != TRUTH_FORMAT:
         raise InputError(
             p, "not a fusion.synth truth file", field="format", expected=repr(TRUTH_FORMAT)
         )
