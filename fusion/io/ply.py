@@ -185,20 +185,20 @@ def _ply_dtype(path: Path, type_name: str, where: str) -> np.dtype[Any]:
 def _parse_property(path: Path, tokens: list[str], element: str) -> PlyProperty:
     where = f"header.element {element}"
     if tokens and tokens[0] == "list":
-        _expect_tokens(path, tokens, where, "list <count type> <item type> <name>")
+        _expect_tokens(path, tokens, where, 4, "list <count type> <item type> <name>")
         count_dtype = _ply_dtype(path, tokens[1], where)
         if count_dtype.kind not in "iu":
             raise InputError(
                 path, f"list length type {tokens[1]!r} is not an integer type", field=where
             )
         return PlyProperty(tokens[3], _ply_dtype(path, tokens[2], where), count_dtype)
-    _expect_tokens(path, tokens, where, "<type> <name>")
+    _expect_tokens(path, tokens, where, 2, "<type> <name>")
     return PlyProperty(tokens[1], _ply_dtype(path, tokens[0], where))
 
 
-def _expect_tokens(path: Path, tokens: list[str], where: str, form: str) -> None:
-    """Refuse a property line whose words do not match ``property <form>``."""
-    if len(tokens) != len(form.split()):
+def _expect_tokens(path: Path, tokens: list[str], where: str, n: int, form: str) -> None:
+    """Refuse a property line that has not the ``n`` words after ``property`` of ``form``."""
+    if len(tokens) != n:
         what = "list property" if tokens[:1] == ["list"] else "property"
         raise InputError(
             path,
