@@ -49,9 +49,9 @@ def test_align_rotates_walls_onto_axes_and_keeps_every_field(room_las: Path, tmp
     with laspy.open(out) as r:
         meta = [v for v in r.header.vlrs if v.user_id == FUSION_VLR_USER_ID]
     assert json.loads(meta[0].record_data)["yaw_deg"] == pytest.approx(res.estimate.yaw_deg)
-    report = json.loads((tmp_path / "aligned.las.yaw.json").read_text())
+    report = json.loads((tmp_path / "aligned.yaw.json").read_text())
     assert report["status"] == "ok" and report["points_written"] == len(src)
-    assert (tmp_path / "aligned.las.yaw_histogram.png").stat().st_size > 1000
+    assert (tmp_path / "aligned.yaw_histogram.png").stat().st_size > 1000
     with LocalExecutor(0) as ex:
         again = analyse_file(out, YawParams(), ex)
     assert abs((again.yaw_deg + 45) % 90 - 45) < 0.02  # the walls now lie on the axes
