@@ -27,6 +27,27 @@ def storable_values(values: np.ndarray) -> np.ndarray:
     return values
 
 
+def check_attribute_name(
+    path: Path, name: str, taken: set[str], what: str, *, fold_case: bool = False
+) -> None:
+    """Refuse an attribute name that the format cannot write as ``what`` (``"a PLY property"``)
+    or that is already ``taken`` by a column fusion writes itself (compared in lower case with
+    ``fold_case``, for formats whose names are case-insensitive)."""
+    if not name or any(ch.isspace() for ch in name) or not name.isascii():
+        raise InputError(
+            path,
+            f"attribute name {name!r} cannot be {what} name",
+            field=f"attributes.{name}",
+            expected="a non-empty ASCII name without spaces",
+        )
+    if (name.lower() if fold_case else name) in taken:
+        raise InputError(
+            path,
+            f"attribute {name!r} clashes with {what} fusion writes itself",
+            field=f"attributes.{name}",
+        )
+
+
 def unstorable_attribute(path: Path, name: str, dtype: np.dtype, fmt: str) -> InputError:
     """The error for an attribute whose dtype the format ``fmt`` cannot store."""
     return InputError(

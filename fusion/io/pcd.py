@@ -27,6 +27,7 @@ import numpy as np
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
 from fusion.io._common import (
+    check_attribute_name,
     open_binary,
     storable_values,
     to_uint8_colour,
@@ -514,19 +515,7 @@ def _output_columns(path: Path, cloud: Cloud, float32: bool) -> list[tuple[str, 
         cols += [(f"normal_{a}", "F", cloud.normals[:, i]) for i, a in enumerate("xyz")]
     taken = {c[0].lower() for c in cols}
     for name, raw in cloud.attributes.items():
-        if not name or any(ch.isspace() for ch in name) or not name.isascii():
-            raise InputError(
-                path,
-                f"attribute name {name!r} cannot be a PCD field name",
-                field=f"attributes.{name}",
-                expected="a non-empty ASCII name without spaces",
-            )
-        if name.lower() in taken:
-            raise InputError(
-                path,
-                f"attribute {name!r} clashes with a field fusion writes itself",
-                field=f"attributes.{name}",
-            )
+        check_attribute_name(path, name, taken, "a PCD field", fold_case=True)
         typ, values = _field_for(path, name, np.asarray(raw))
         cols.append((name, typ, values))
         taken.add(name.lower())

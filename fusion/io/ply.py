@@ -33,6 +33,7 @@ import numpy as np
 from fusion.atomic import atomic_path
 from fusion.errors import InputError
 from fusion.io._common import (
+    check_attribute_name,
     open_binary,
     storable_values,
     to_uint8_colour,
@@ -633,19 +634,7 @@ def _output_columns(path: Path, cloud: Cloud, float32: bool) -> list[tuple[str, 
         cols += [(c, "f4", cloud.normals[:, i]) for i, c in enumerate(("nx", "ny", "nz"))]
     taken = {c[0] for c in cols}
     for name, raw in cloud.attributes.items():
-        if not name or any(ch.isspace() for ch in name) or not name.isascii():
-            raise InputError(
-                path,
-                f"attribute name {name!r} cannot be a PLY property name",
-                field=f"attributes.{name}",
-                expected="a non-empty ASCII name without spaces",
-            )
-        if name in taken:
-            raise InputError(
-                path,
-                f"attribute {name!r} clashes with a property fusion writes itself",
-                field=f"attributes.{name}",
-            )
+        check_attribute_name(path, name, taken, "a PLY property")
         code, values = _attribute_code(path, name, np.asarray(raw))
         cols.append((name, code, values))
         taken.add(name)
