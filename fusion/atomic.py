@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from fusion.errors import ConfigError
+from fusion.errors import ConfigError, InputError
 
 
 def temp_name(path: Path) -> Path:
@@ -109,3 +109,20 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
+
+
+def read_json_object(path: Path) -> dict[str, Any]:
+    """A JSON file whose top level is an object.
+
+    Raises:
+        InputError: the file is missing, unreadable, not JSON, or not an object.
+    """
+    if not path.is_file():
+        raise InputError(path, "file does not exist")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"not readable JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise InputError(path, "expected a JSON object at the top level")
+    return data

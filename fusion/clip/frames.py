@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from fusion.atomic import read_json_object
 from fusion.errors import InputError
-from fusion.io._common import read_json_object
 from fusion.types import CameraView, Sim3
 
 TRUTH_FORMAT = "fusion.synth.truth/1"

@@ -1,13 +1,12 @@
-"""Helpers shared by the readers: opening files with a clear error, JSON objects, colour
-conversion."""
+"""Helpers shared by the readers and writers: opening files with a clear error, colour
+conversion, attribute names and types."""
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
 
@@ -56,23 +55,6 @@ def unstorable_attribute(path: Path, name: str, dtype: np.dtype, fmt: str) -> In
         field=f"attributes.{name}",
         expected="a bool, integer or float dtype",
     )
-
-
-def read_json_object(path: Path) -> dict[str, Any]:
-    """A JSON file whose top level is an object.
-
-    Raises:
-        InputError: the file is missing, unreadable, not JSON, or not an object.
-    """
-    if not path.is_file():
-        raise InputError(path, "file does not exist")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(path, f"not readable JSON: {exc}") from exc
-    if not isinstance(data, dict):
-        raise InputError(path, "expected a JSON object at the top level")
-    return data
 
 
 def to_uint8_colour(channels: Sequence[np.ndarray]) -> U8:

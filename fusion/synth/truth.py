@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from fusion.atomic import read_json_object
 from fusion.errors import InputError
-from fusion.io._common import read_json_object
 from fusion.synth.lidar import LidarStats, station_origins
 from fusion.synth.meshes import CLASS_BUILDING, CLASS_GROUND, CLASS_OBJECT
 from fusion.synth.photo_cloud import PhotoCloudTruth
