@@ -41,8 +41,8 @@ class SfmOptions(StrictModel):
     """How images become cameras and a sparse coloured cloud (pycolmap)."""
 
     downscale: float = Field(default=4.0, ge=1.0)
-    """Features are extracted on images reduced by this factor (4 was the best trade-off of
-    accuracy and time in the seed study); see `min_image_size`."""
+    """Features are extracted on images reduced by this factor (a trade-off: smaller images
+    give fewer, less precise features in less time); see `min_image_size`."""
     min_image_size: int = Field(default=640, ge=64)
     """`downscale` never reduces the longer image side below this, pixels."""
     max_image_size: int | None = Field(default=None, gt=0)
