@@ -363,9 +363,15 @@ def interiors_main(args: argparse.Namespace) -> None:
         records.append(rec)
         d = rec["fusion_default"]
         state = "ok" if d["success"] else ("refused" if d["refused"] else "WRONG")
+        peers = " ".join(
+            f"{m} {'ok' if r['success'] else ('refused' if r['refused'] else 'WRONG')}"
+            for m, r in rec.items()
+            if isinstance(r, dict) and m != "fusion_default"
+        )
         print(
             f"interior {i:3d} {kind:10s} s={meta['scale']:.3g}: fusion {state} "
-            f"{d['time_s']:.1f} s {d.get('message', '')[:160]}",
+            f"{d['time_s']:.1f} s max|err|/σ {max(d.get('z', [0.0])):.2f}; {peers}; "
+            f"{d.get('message', '')[:160]}",
             flush=True,
         )
     tables = interior_tables(records)
