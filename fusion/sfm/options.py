@@ -87,9 +87,6 @@ class SfmOptions(StrictModel):
     """Fail (naming the images left out) when fewer images than this share register."""
     seed: int | None = None
     """Random seed of the mapper (unset: the run's seed)."""
-    dense: bool = False
-    """Dense PatchMatch stereo + fusion. Needs pycolmap built with CUDA; without CUDA a warning
-    says so and the sparse cloud is the result."""
     gps_alignment: bool = True
     """When the images carry EXIF GPS, move and scale the model onto the GPS positions (local
     east-north-up metres about the first image, or `target_crs`)."""

@@ -226,12 +226,11 @@ def _run(
         t0 = time.perf_counter()
         georef = align_to_gps(rec, infos, opts.target_crs)
         timings["gps_alignment"] = time.perf_counter() - t0
-    dense = _dense_status(opts)
     t0 = time.perf_counter()
     export_model(rec, tmp, images_dir)
     timings["export"] = time.perf_counter() - t0
     shutil.rmtree(work, ignore_errors=True)
-    summary = _summary(rec, images_dir, names, opts, georef, dense, timings)
+    summary = _summary(rec, images_dir, names, opts, georef, timings)
     summary.update(
         feature_image_size_px=size, matching=matching, shared_camera=shared, options=opts_json(opts)
     )
@@ -250,7 +249,6 @@ def _summary(
     names: list[str],
     opts: SfmOptions,
     georef: dict[str, Any],
-    dense: str,
     timings: dict[str, float],
 ) -> dict[str, Any]:
     registered = sorted(rec.images[i].name for i in rec.reg_image_ids())
@@ -266,7 +264,6 @@ def _summary(
         "mapper": opts.mapper,
         "camera_model": opts.camera_model,
         "georeference": georef,
-        "dense": dense,
         "timings_s": timings,
     }
 
@@ -393,18 +390,3 @@ def robust_refinement(rec: Any, loss_scale_px: float, num_threads: int) -> None:
     ba.ceres.solver_options.max_num_iterations = ROBUST_REFINEMENT_ITERATIONS
     ba.ceres.solver_options.num_threads = num_threads
     pycolmap.bundle_adjustment(rec, ba)
-
-
-def _dense_status(opts: SfmOptions) -> str:
-    import pycolmap
-
-    if not opts.dense:
-        return "not requested"
-    if not pycolmap.has_cuda:
-        log.warning(
-            "dense reconstruction was requested, but pycolmap's PatchMatch stereo needs CUDA and "
-            "this pycolmap has no CUDA support: continuing with the sparse cloud"
-        )
-        return "skipped: pycolmap has no CUDA (PatchMatch stereo needs a CUDA GPU)"
-    log.warning("dense reconstruction is not implemented yet: continuing with the sparse cloud")
-    return "skipped: dense reconstruction is not implemented yet"

@@ -111,18 +111,11 @@ def test_cli_exit_codes_and_messages(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert not (tmp_path / "o").exists() and not (tmp_path / "f").exists()
 
 
-def test_dense_without_cuda_says_so(caplog: pytest.LogCaptureFixture) -> None:
-    import pycolmap
-
-    from fusion.sfm.reconstruct import _dense_status
-
-    if pycolmap.has_cuda:
-        pytest.skip("this pycolmap has CUDA")
-    with caplog.at_level(logging.WARNING):
-        status = _dense_status(SfmOptions(dense=True))
-    assert "no CUDA" in status
-    assert "needs CUDA" in caplog.text and "continuing with the sparse cloud" in caplog.text
-    assert _dense_status(SfmOptions()) == "not requested"
+def test_dense_is_its_own_stage_not_an_sfm_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    """The sfm stage no longer has a `dense` switch that fell back to the sparse cloud: dense
+    clouds come from the `dense` stage, and the old key is refused, not ignored."""
+    assert main(["-q", "sfm", "photos", "--out", "x", "--set", "dense=true"]) == 2
+    assert "dense" in capsys.readouterr().err
 
 
 def test_an_unrelated_output_folder_is_never_replaced(scene_dir: Path, tmp_path: Path) -> None:
