@@ -13,7 +13,7 @@ floor is never seen and is left out).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -116,13 +116,9 @@ class MvsScore:
     f_score: float
 
     def to_dict(self) -> dict[str, float]:
-        """JSON-ready form."""
-        return {
-            "tau": self.tau,
-            "accuracy": self.accuracy,
-            "completeness": self.completeness,
-            "f_score": self.f_score,
-        }
+        """JSON-ready form: every field under its own name (all are plain numbers), so the
+        dataclass's own field list is the one place that names them."""
+        return asdict(self)
 
 
 def f_score(accuracy: float, completeness: float) -> float:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -126,13 +126,9 @@ class WallTruth:
     azimuth_deg: float
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return {
-            "name": self.name,
-            "normal": self.normal.tolist(),
-            "offset": self.offset,
-            "azimuth_deg": self.azimuth_deg,
-        }
+        """JSON-ready form: every field under its own name, the ``normal`` array as a list (the
+        dataclass's field list is the one place that names them)."""
+        return {**asdict(self), "normal": self.normal.tolist()}
 
 
 @dataclass(frozen=True)
