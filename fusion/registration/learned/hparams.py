@@ -10,7 +10,21 @@ from pydantic import Field
 from fusion.config import StrictModel
 
 
-class DeepGmrHParams(StrictModel):
+class _SampledHParams(StrictModel):
+    """The fields both models share: how many points a cloud is trained and run on, and how
+    the registrator picks them (one declaration, so the two models cannot drift apart)."""
+
+    points: int = Field(default=512, gt=16)
+    """Points per cloud the network is trained on (and, by default, run on)."""
+    inference_points: int | None = Field(default=None, gt=16)
+    """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
+    Denser clouds than in training give finer matches (set when the checkpoint is made)."""
+    inference_sampling: Literal["random", "even", "even_principal"] = "random"
+    """How the registrator picks those points by default (its `sampling`): a random subset,
+    or spatially even (:func:`fusion.registration.learned.common.pick_points`)."""
+
+
+class DeepGmrHParams(_SampledHParams):
     """Shape of the DeepGMR-style network."""
 
     model: Literal["deepgmr"] = "deepgmr"
@@ -21,17 +35,9 @@ class DeepGmrHParams(StrictModel):
     """k of the k-nearest-neighbour rotation-invariant features."""
     width: int = Field(default=64, gt=3)
     """Channel width of the point MLPs."""
-    points: int = Field(default=512, gt=16)
-    """Points per cloud the network is trained on (and, by default, run on)."""
-    inference_points: int | None = Field(default=None, gt=16)
-    """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
-    Denser clouds than in training give finer matches (set when the checkpoint is made)."""
-    inference_sampling: Literal["random", "even", "even_principal"] = "random"
-    """How the registrator picks those points by default (its `sampling`): a random subset,
-    or spatially even (:func:`fusion.registration.learned.common.pick_points`)."""
 
 
-class RpmNetHParams(StrictModel):
+class RpmNetHParams(_SampledHParams):
     """Shape of the RPM-Net-style network."""
 
     model: Literal["rpmnet"] = "rpmnet"
@@ -40,14 +46,6 @@ class RpmNetHParams(StrictModel):
     """k of the neighbourhoods (normals and PPF-style features)."""
     width: int = Field(default=64, gt=3)
     """Feature width."""
-    points: int = Field(default=512, gt=16)
-    """Points per cloud the network is trained on (and, by default, run on)."""
-    inference_points: int | None = Field(default=None, gt=16)
-    """Points per cloud it runs on by default (the registrator's `points`); null: `points`.
-    Denser clouds than in training give finer matches (set when the checkpoint is made)."""
-    inference_sampling: Literal["random", "even", "even_principal"] = "random"
-    """How the registrator picks those points by default (its `sampling`): a random subset,
-    or spatially even (:func:`fusion.registration.learned.common.pick_points`)."""
     dilation: int = Field(default=1, gt=0)
     """Neighbourhoods of every d-th of the k·d nearest points: d times the reach for the
     same cost (1: the k nearest)."""
