@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -152,6 +152,19 @@ class _Search:
 
 class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
     def _match(self, src, tgt, voxel: float, seed: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+        """The 4 × 4 transform source → target of one scale hypothesis: Open3D's random
+        generator seeded with ``seed``, then :meth:`_feature_match` on the two clouds and their
+        FPFH features (the part the RANSAC and FGR registrators share)."""
+        import open3d as o3d
+
+        o3d.utility.random.seed(seed)
+        features = (src.pcd, tgt.pcd, src.fpfh, tgt.fpfh)
+        result = self._feature_match(o3d.pipelines.registration, features, voxel)
+        return np.asarray(result.transformation)
+
+    def _feature_match(self, reg: Any, features: tuple[Any, ...], voxel: float) -> Any:
+        """Open3D's result of matching ``features`` (source cloud, target cloud, source FPFH,
+        target FPFH) with voxel size ``voxel``; ``reg`` is ``open3d.pipelines.registration``."""
         raise NotImplementedError
 
     def solve(self, job: Job) -> Estimate:
@@ -336,19 +349,13 @@ class RansacFpfh(_FeatureRegistrator):
 
     cfg: RansacFpfhConfig
 
-    def _match(self, src, tgt, voxel: float, seed: int) -> np.ndarray:  # type: ignore[no-untyped-def]
-        import open3d as o3d
-
-        reg = o3d.pipelines.registration
+    def _feature_match(self, reg: Any, features: tuple[Any, ...], voxel: float) -> Any:
+        """RANSAC with the similarity estimator and the edge-length and distance checks."""
         cfg = self.cfg
         assert isinstance(cfg, RansacFpfhConfig)
         dist = cfg.distance_factor * voxel
-        o3d.utility.random.seed(seed)
-        result = reg.registration_ransac_based_on_feature_matching(
-            src.pcd,
-            tgt.pcd,
-            src.fpfh,
-            tgt.fpfh,
+        return reg.registration_ransac_based_on_feature_matching(
+            *features,
             cfg.mutual_filter,
             dist,
             reg.TransformationEstimationPointToPoint(True),
@@ -359,31 +366,23 @@ class RansacFpfh(_FeatureRegistrator):
             ],
             reg.RANSACConvergenceCriteria(cfg.max_iterations, cfg.confidence),
         )
-        return np.asarray(result.transformation)
 
 
 class FgrFpfh(_FeatureRegistrator):
     """FPFH + Fast Global Registration (rigid) per scale hypothesis."""
 
-    def _match(self, src, tgt, voxel: float, seed: int) -> np.ndarray:  # type: ignore[no-untyped-def]
-        import open3d as o3d
-
-        reg = o3d.pipelines.registration
+    def _feature_match(self, reg: Any, features: tuple[Any, ...], voxel: float) -> Any:
+        """Fast Global Registration, correspondences up to `distance_factor` voxels apart."""
         cfg = self.cfg
         assert isinstance(cfg, FgrFpfhConfig)
-        o3d.utility.random.seed(seed)
-        result = reg.registration_fgr_based_on_feature_matching(
-            src.pcd,
-            tgt.pcd,
-            src.fpfh,
-            tgt.fpfh,
+        return reg.registration_fgr_based_on_feature_matching(
+            *features,
             reg.FastGlobalRegistrationOption(
                 maximum_correspondence_distance=cfg.distance_factor * voxel,
                 iteration_number=cfg.max_iterations,
                 use_absolute_scale=True,
             ),
         )
-        return np.asarray(result.transformation)
 
 
 register_registrator(
