@@ -11,9 +11,11 @@ from typing import Any
 
 import numpy as np
 
+from fusion.atomic import read_json_object, write_json_atomic
 from fusion.cli_options import StageCommand, place_beside
 from fusion.config import load_yaml
 from fusion.errors import ConfigError
+from fusion.pipeline import StageResult
 
 
 def _out_format(key: str, arg: str, formats: tuple[str, ...]) -> Callable[..., None]:
@@ -58,6 +60,17 @@ def _prepare_align(data: dict[str, Any], args: argparse.Namespace) -> None:
         _out_format("output_format", "output", ("las", "laz"))(data, args)
 
 
+def _place_align(result: StageResult, tmp: Path, args: argparse.Namespace) -> dict[str, Path]:
+    """Place the aligned cloud at OUTPUT and its side outputs beside it; the yaw report then
+    names the cloud by its placed name (the stage wrote it as its own `aligned.las`)."""
+    placed = place_beside("lidar", "output")(result, tmp, args)
+    if "lidar" in placed:
+        report = read_json_object(placed["yaw"])
+        report["output"] = placed["lidar"].name
+        write_json_atomic(placed["yaw"], report)
+    return placed
+
+
 _EXECUTOR = ("executor:max_memory", "executor:workers", "executor:max_in_flight")
 _FILES = {"cameras": "cameras", "registration": "registration"}
 COMMANDS: dict[str, StageCommand] = {
@@ -67,7 +80,7 @@ COMMANDS: dict[str, StageCommand] = {
     "align-axes": StageCommand(
         "align_axes",
         {"lidar": "input"},
-        place=place_beside("lidar", "output"),
+        place=_place_align,
         out_dir="output",
         run_options=(*_EXECUTOR, "executor:type", "executor:address"),
         aliases={"voxel_size_m": ("--voxel-size",)},

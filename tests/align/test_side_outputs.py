@@ -22,6 +22,7 @@ def test_two_alignments_into_one_folder_keep_their_own_side_outputs(tmp_path: Pa
     for name, yaw in (("a", 12.0), ("b", 33.0)):
         report = json.loads((out / f"{name}_aligned.yaw.json").read_text())
         assert abs(report["yaw_deg"] - yaw) < 0.1
+        assert report["output"] == f"{name}_aligned.las"
         assert (out / f"{name}_aligned.yaw_histogram.png").stat().st_size > 1000
 
 
