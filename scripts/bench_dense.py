@@ -45,6 +45,7 @@ from fusion.metrics.mvs import (
     visible_mask,
 )
 from fusion.sfm.export import load_cameras
+from fusion.sfm.frames import frames_sidecar
 from fusion.types import CameraView, Sim3
 
 TAU_SHARES = (0.0025, 0.005, 0.01, 0.02)
@@ -84,7 +85,7 @@ def truth_transform(run: Path, sfm: Path) -> Sim3:
     """T_truth_sfm from the SfM and true camera centres (frame k of the video is photo k // n)."""
     truth = json.loads((run / "scene" / "truth.json").read_text())
     true_views = [CameraView.from_dict(c) for c in truth["cameras"]]
-    frames = json.loads((run / "frames" / "photos" / "frames.json").read_text())
+    frames = json.loads(frames_sidecar(run / "frames" / "photos").read_text())
     per_photo = frames["frames_in_header"] // len(true_views)
     index = {f["name"]: f["index"] // per_photo for f in frames["frames"]}
     views = load_cameras(sfm / "cameras.json")
