@@ -100,28 +100,33 @@ class Truth:
         truth = json.loads((run / "scene" / "truth.json").read_text())
         name = truth["target_object"]["name"]
         obj = next(o for o in truth["objects"] if o["name"] == name)
-        self.box = obj["box"]
+        box = obj["box"]
+        # truth.json's box "axes" is the object → scene rotation: its *columns* are the box's
+        # axes (as ObjectTruth.contains reads it); in_box takes the axes as rows.
+        self.box_centre = np.array(box["centre"])
+        self.box_axes = np.array(box["axes"]).T
+        self.box_half = np.array(box["half_extents"])
         size = obj["size"]
         self.largest_m = max(size["length"], size["width"], size["height"])
         self.taus = [s * self.largest_m for s in TAU_SHARES]
         self.scene = read_mesh(run / "scene" / "mesh_scene.ply")
         target = read_mesh(run / "scene" / "mesh_target.ply")
+        inside = self.near_object(target.vertices, margin=1e-3)
+        if not inside.all():  # the box would cut off the surface the completeness counts
+            raise ValueError(f"{(~inside).mean():.1%} of the target mesh lies outside its box")
         samples = sample_surface(target, self.taus[0] / 2, seed=0)
         cams = [CameraView.from_dict(c) for c in truth["cameras"]]
         seen = visible_mask(samples, cams, [self.scene], tol=1e-3)
         self.samples = samples[seen]
         self.visible_share = float(seen.mean())
 
+    def near_object(self, xyz: np.ndarray, margin: float) -> np.ndarray:
+        """(N,) True for points within ``margin`` m of the object's box (truth frame)."""
+        return in_box(xyz, self.box_centre, self.box_axes, self.box_half, margin)
+
     def evaluate(self, xyz: np.ndarray) -> dict[str, Any]:
         """Scores of points ``xyz`` (truth frame)."""
-        b = self.box
-        near = in_box(
-            xyz,
-            np.array(b["centre"]),
-            np.array(b["axes"]),
-            np.array(b["half_extents"]),
-            BOX_MARGIN_M,
-        )
+        near = self.near_object(xyz, BOX_MARGIN_M)
         d_pts = surface_distance(xyz[near], [self.scene])
         d_smp = nearest_distance(self.samples, xyz[near])
         scores = score(d_pts, d_smp, self.taus)
