@@ -16,7 +16,13 @@ from fusion.synth.lidar import (
     with_point_count,
     write_lidar,
 )
-from fusion.synth.meshes import ObjectTruth, SceneGeometry, WallTruth, build_geometry
+from fusion.synth.meshes import (
+    ObjectTruth,
+    PartitionTruth,
+    SceneGeometry,
+    WallTruth,
+    build_geometry,
+)
 from fusion.synth.photo_cloud import random_similarity
 from fusion.synth.photos import camera_poses, render_view
 from fusion.synth.scene import SceneOutputs, generate_scene
@@ -26,6 +32,8 @@ from fusion.synth.spec import (
     LidarSpec,
     ObjectSpec,
     OpeningSpec,
+    PartitionOpeningSpec,
+    PartitionSpec,
     PhotoCloudSpec,
     PhotoSpec,
     SceneSpec,
@@ -43,6 +51,9 @@ __all__ = [
     "ObjectSpec",
     "ObjectTruth",
     "OpeningSpec",
+    "PartitionOpeningSpec",
+    "PartitionSpec",
+    "PartitionTruth",
     "PhotoCloudSpec",
     "PhotoSpec",
     "SceneGeometry",

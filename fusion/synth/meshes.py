@@ -17,7 +17,7 @@ import numpy as np
 import open3d as o3d
 from numpy.typing import NDArray
 
-from fusion.synth.spec import BuildingSpec, ObjectSpec, OpeningSpec, SceneSpec
+from fusion.synth.spec import BuildingSpec, ObjectSpec, PartitionSpec, SceneSpec
 
 F64 = NDArray[np.float64]
 I32 = NDArray[np.int32]
@@ -34,6 +34,10 @@ _CYLINDER_RESOLUTION = 32
 
 Mesh = tuple[F64, I32]
 """(V, 3) float64 vertices and (T, 3) int32 triangle indices."""
+Span = tuple[float, float, float, float]
+"""A solid piece of a wall: (along0, along1, z0, z1), m."""
+Hole = tuple[float, float, float, float]
+"""An opening through a wall: (centre, width, sill, height), m."""
 
 
 @dataclass(frozen=True)
@@ -132,20 +136,61 @@ class WallTruth:
 
 
 @dataclass(frozen=True)
+class PartitionTruth:
+    """One interior partition: its two faces ``normal · x = offset`` (lidar_local frame) and
+    where it stands in the building frame.
+
+    Attributes:
+        index: its index in ``building.partitions``.
+        axis: ``x`` or ``y``, the building-frame axis it runs along.
+        span: (start, end) along that axis, building frame, m.
+        thickness: m.
+        normal: (3,) horizontal unit normal of its faces, along the building's +y (an ``x``
+            partition) or +x (a ``y`` one), lidar_local frame.
+        offsets: (low, high) plane offsets of its two faces along ``normal``, m.
+        azimuth_deg: direction of ``normal``, degrees counter-clockwise from local x, [0, 360).
+        openings: its doors and windows as (centre, width, sill, height), m.
+    """
+
+    index: int
+    axis: str
+    span: tuple[float, float]
+    thickness: float
+    normal: F64
+    offsets: tuple[float, float]
+    azimuth_deg: float
+    openings: tuple[Hole, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (as in truth.json's ``building.partitions``)."""
+        return {
+            **asdict(self),
+            "span": list(self.span),
+            "normal": self.normal.tolist(),
+            "offsets": list(self.offsets),
+            "openings": [
+                {"centre": c, "width": w, "sill": s, "height": h} for c, w, s, h in self.openings
+            ],
+        }
+
+
+@dataclass(frozen=True)
 class SceneGeometry:
     """All parts of the scene plus the truth about walls and objects (lidar_local frame).
 
     Attributes:
         parts: every ray-cast piece; its index is the part id used by the ray caster.
         objects: one entry per ``spec.objects`` item, in order.
-        walls: the four walls' interior faces.
+        walls: the four outer walls' interior faces.
         R_local_building: (3, 3) rotation building frame → lidar_local.
+        partitions: the interior partitions, in spec order (empty: one room).
     """
 
     parts: tuple[Part, ...]
     objects: tuple[ObjectTruth, ...]
     walls: tuple[WallTruth, ...]
     R_local_building: F64
+    partitions: tuple[PartitionTruth, ...] = ()
 
     def to_open3d(self, object_ids: Sequence[int] | None = None) -> o3d.geometry.TriangleMesh:
         """The parts (all, or those whose object_id is listed) merged into one legacy mesh."""
@@ -205,8 +250,32 @@ def rot_z(deg: float) -> F64:
 _WALL_AZIMUTH = {"east": 0.0, "north": 90.0, "west": 180.0, "south": 270.0}
 
 
+def _solid_spans(a0: float, a1: float, height: float, holes: Sequence[Hole]) -> list[Span]:
+    """The solid pieces of a wall from ``a0`` to ``a1`` along it and 0..``height`` up, with the
+    rectangular ``holes`` (centre, width, sill, height) cut out; holes must not overlap."""
+    spans: list[Span] = []
+    cursor = a0
+    for centre, width, sill, h in sorted(holes):
+        s0, s1 = centre - width / 2, centre + width / 2
+        spans.append((cursor, s0, 0.0, height))
+        if sill > 0:
+            spans.append((s0, s1, 0.0, sill))
+        if sill + h < height:
+            spans.append((s0, s1, sill + h, height))
+        cursor = s1
+    spans.append((cursor, a1, 0.0, height))
+    return [s for s in spans if s[1] - s[0] > 1e-9 and s[3] - s[2] > 1e-9]
+
+
+def _span_boxes(spans: list[Span], along_x: bool, n0: float, n1: float) -> list[Mesh]:
+    """Boxes of the ``spans`` of a wall whose faces lie at ``n0`` and ``n1`` across it."""
+    if along_x:
+        return [box_mesh((s0, n0, z0), (s1, n1, z1)) for s0, s1, z0, z1 in spans]
+    return [box_mesh((n0, s0, z0), (n1, s1, z1)) for s0, s1, z0, z1 in spans]
+
+
 def _wall_boxes(b: BuildingSpec, wall: str) -> list[Mesh]:
-    """Boxes of one wall with its openings cut out (building frame)."""
+    """Boxes of one outer wall with its openings cut out (building frame)."""
     L, W, H, t = b.length, b.width, b.height, b.wall_thickness
     along_x = wall in ("south", "north")
     a0, a1 = (-L / 2 - t, L / 2 + t) if along_x else (-W / 2, W / 2)
@@ -216,29 +285,16 @@ def _wall_boxes(b: BuildingSpec, wall: str) -> list[Mesh]:
         "east": (L / 2, L / 2 + t),
         "west": (-L / 2 - t, -L / 2),
     }[wall]
-    openings: list[OpeningSpec] = sorted(
-        (o for o in b.openings if o.wall == wall), key=lambda o: o.centre
-    )
-    spans: list[tuple[float, float, float, float]] = []  # along0, along1, z0, z1
-    cursor = a0
-    for o in openings:
-        s0, s1 = o.centre - o.width / 2, o.centre + o.width / 2
-        spans.append((cursor, s0, 0.0, H))
-        if o.sill > 0:
-            spans.append((s0, s1, 0.0, o.sill))
-        if o.sill + o.height < H:
-            spans.append((s0, s1, o.sill + o.height, H))
-        cursor = s1
-    spans.append((cursor, a1, 0.0, H))
-    boxes = []
-    for s0, s1, z0, z1 in spans:
-        if s1 - s0 <= 1e-9 or z1 - z0 <= 1e-9:
-            continue
-        if along_x:
-            boxes.append(box_mesh((s0, n0, z0), (s1, n1, z1)))
-        else:
-            boxes.append(box_mesh((n0, s0, z0), (n1, s1, z1)))
-    return boxes
+    holes = [(o.centre, o.width, o.sill, o.height) for o in b.openings if o.wall == wall]
+    return _span_boxes(_solid_spans(a0, a1, H, holes), along_x, n0, n1)
+
+
+def _partition_boxes(b: BuildingSpec, p: PartitionSpec) -> list[Mesh]:
+    """Boxes of one interior partition with its openings cut out (building frame)."""
+    a0, a1 = p.span(b)
+    n0, n1 = p.across()
+    holes = [(o.centre, o.width, o.sill, o.height) for o in p.openings]
+    return _span_boxes(_solid_spans(a0, a1, b.height, holes), p.axis == "x", n0, n1)
 
 
 def _ground_boxes(b: BuildingSpec) -> list[Mesh]:
@@ -270,6 +326,10 @@ def _building_parts(b: BuildingSpec, R: F64) -> list[Part]:
         parts.append(part("ground", "ground", CLASS_GROUND, ground))
     for wall in ("south", "east", "north", "west"):
         parts.append(part(f"wall_{wall}", "wall", CLASS_BUILDING, _wall_boxes(b, wall)))
+    # Partitions come after the outer walls, so a building without them has the same parts
+    # (and part indices, textures) as before partitions existed.
+    for i, p in enumerate(b.partitions):
+        parts.append(part(f"partition_{i}", "wall", CLASS_BUILDING, _partition_boxes(b, p)))
     if b.ceiling:
         ceiling = box_mesh((-X, -Y, b.height), (X, Y, b.height + b.ceiling_thickness))
         parts.append(part("ceiling", "ceiling", CLASS_BUILDING, [ceiling]))
@@ -284,6 +344,17 @@ def _walls_truth(b: BuildingSpec) -> list[WallTruth]:
         offset = b.length / 2 if name in ("east", "west") else b.width / 2
         walls.append(WallTruth(name, n, offset, az))
     return walls
+
+
+def _partitions_truth(b: BuildingSpec) -> list[PartitionTruth]:
+    out = []
+    for i, p in enumerate(b.partitions):
+        # an x partition's faces look along the building's +y (north), a y partition's +x
+        az = ((90.0 if p.axis == "x" else 0.0) + b.yaw_deg) % 360.0
+        n = np.array([math.cos(math.radians(az)), math.sin(math.radians(az)), 0.0])
+        holes = tuple((o.centre, o.width, o.sill, o.height) for o in p.openings)
+        out.append(PartitionTruth(i, p.axis, p.span(b), p.thickness, n, p.across(), az, holes))
+    return out
 
 
 # --------------------------------------------------------------------------- objects
@@ -375,4 +446,10 @@ def build_geometry(spec: SceneSpec) -> SceneGeometry:
         object_parts, truth = _object_parts(o, i + 1, R_lb)
         parts.extend(object_parts)
         objects.append(truth)
-    return SceneGeometry(tuple(parts), tuple(objects), tuple(_walls_truth(spec.building)), R_lb)
+    return SceneGeometry(
+        tuple(parts),
+        tuple(objects),
+        tuple(_walls_truth(spec.building)),
+        R_lb,
+        tuple(_partitions_truth(spec.building)),
+    )

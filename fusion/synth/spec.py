@@ -6,9 +6,10 @@ plain dict parsed from YAML.
 
 Frames used by the spec:
 
-* **building frame**: origin at the centre of the room's floor (top of the floor slab), x along
-  the building's length, y along its width, z up, metres. Object positions, scanner stations
-  and openings are given in it, so they stay inside the room whatever ``building.yaw_deg`` is.
+* **building frame**: origin at the centre of the building's floor (top of the floor slab), x
+  along the building's length, y along its width, z up, metres. Object positions, scanner
+  stations, openings and partitions are given in it, so they stay inside the building whatever
+  ``building.yaw_deg`` is.
 * **lidar_local** (the frame of every truth quantity): the building frame rotated about z by
   ``building.yaw_deg``; it equals the LiDAR file's absolute coordinates minus
   ``georef.offset``.
@@ -18,9 +19,16 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    model_serializer,
+    model_validator,
+)
 
 Float3 = tuple[float, float, float]
 PositiveFloat = Annotated[float, Field(gt=0)]
@@ -60,11 +68,70 @@ def _default_openings() -> list[OpeningSpec]:
     ]
 
 
+_EDGE_M = 0.05
+"""Least solid wall kept between an opening and a wall's end, the ceiling or another opening, m."""
+
+
+class PartitionOpeningSpec(_Spec):
+    """A door or window through a partition wall: a rectangular hole.
+
+    The same shape as :class:`OpeningSpec` without the ``wall`` (a partition's openings are
+    listed under it); the fields are declared again rather than shared through a base class so
+    that OpeningSpec keeps its field order, and with it the truth.json of existing scenes."""
+
+    centre: float = 0.0
+    """Centre of the opening along the partition, m, in the building frame's coordinate along
+    it (x for an `axis: x` partition, y for an `axis: y` one)."""
+    width: float = Field(default=0.9, gt=0)
+    """Opening width along the partition, m."""
+    sill: float = Field(default=0.0, ge=0)
+    """Height of the opening's bottom edge above the floor, m (0, the default, for a door)."""
+    height: float = Field(default=2.1, gt=0)
+    """Opening height, m."""
+
+
+class PartitionSpec(_Spec):
+    """An interior wall from the floor to the ceiling height, parallel to an outer wall."""
+
+    axis: Literal["x", "y"] = "x"
+    """Direction the partition runs in (building frame): `x` is parallel to the south and north
+    walls and stands at y = `offset`; `y` is parallel to the east and west walls, at x =
+    `offset`."""
+    offset: float = 0.0
+    """Position of the partition's mid-plane across it, m from the building's centre (y for an
+    `axis: x` partition, x for an `axis: y` one)."""
+    start: float | None = None
+    """Where the partition begins along its axis, m from the building's centre; unset: at the
+    interior face of the outer wall (x = -length/2 or y = -width/2)."""
+    end: float | None = None
+    """Where the partition ends along its axis, m; unset: at the opposite outer wall's interior
+    face (x = +length/2 or y = +width/2)."""
+    thickness: float = Field(default=0.12, gt=0)
+    """Thickness of the partition, m (centred on `offset`)."""
+    openings: list[PartitionOpeningSpec] = Field(default_factory=list)
+    """Doors and windows through the partition."""
+
+    def span(self, b: BuildingSpec) -> tuple[float, float]:
+        """(start, end) along the partition's axis in ``b``, m (unset ends at the outer walls)."""
+        half = b.length / 2 if self.axis == "x" else b.width / 2
+        return (-half if self.start is None else self.start, half if self.end is None else self.end)
+
+    def across(self) -> tuple[float, float]:
+        """(low, high) faces of the partition across its axis, m."""
+        return self.offset - self.thickness / 2, self.offset + self.thickness / 2
+
+    def footprint(self, b: BuildingSpec) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((x0, x1), (y0, y1)): the partition's footprint in the building frame, m."""
+        along, across = self.span(b), self.across()
+        return (along, across) if self.axis == "x" else (across, along)
+
+
 class BuildingSpec(_Spec):
-    """One rectangular room with thick walls, a floor slab, an optional ceiling and openings."""
+    """A rectangular building with thick outer walls, a floor slab, an optional ceiling,
+    openings in the outer walls and optional interior partitions that divide it into rooms."""
 
     length: float = Field(default=12.0, gt=0)
-    """Interior size along the building's x axis, m."""
+    """Interior size along the building's x axis (outer wall to outer wall), m."""
     width: float = Field(default=8.0, gt=0)
     """Interior size along the building's y axis, m."""
     height: float = Field(default=3.0, gt=0)
@@ -84,7 +151,9 @@ class BuildingSpec(_Spec):
     ground_margin: float = Field(default=6.0, ge=0)
     """How far the ground slab reaches beyond the outer face of the walls, m."""
     openings: list[OpeningSpec] = Field(default_factory=_default_openings)
-    """Windows and doors."""
+    """Windows and doors in the outer walls."""
+    partitions: list[PartitionSpec] = Field(default_factory=list)
+    """Interior walls dividing the building into rooms (default none: one room)."""
 
     def wall_length(self, wall: str) -> float:
         """Interior length of ``wall`` (m): the room's length for south/north, width otherwise."""
@@ -114,6 +183,98 @@ class BuildingSpec(_Spec):
                 if start < end + 0.05:
                     raise ValueError(f"two openings on the {wall} wall overlap")
         return self
+
+    @model_validator(mode="after")
+    def _partitions_fit(self) -> BuildingSpec:
+        for i, p in enumerate(self.partitions):
+            _check_partition(self, i, p)
+        _check_crossings(self)
+        return self
+
+    @model_serializer(mode="wrap")
+    def _omit_no_partitions(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # A building without partitions dumps as it did before partitions existed, so that the
+        # truth.json (its "spec") and the stage-cache keys of existing scenes stay unchanged.
+        data: dict[str, Any] = handler(self)
+        if not self.partitions:
+            data.pop("partitions", None)
+        return data
+
+
+def _check_partition(b: BuildingSpec, i: int, p: PartitionSpec) -> None:
+    """Raise ValueError naming ``partitions[i]`` if it leaves the interior or its openings do
+    not fit in it or overlap each other or an outer wall's opening where it meets that wall."""
+    name = f"partitions[{i}]"
+    half_along = b.length / 2 if p.axis == "x" else b.width / 2
+    half_across = b.width / 2 if p.axis == "x" else b.length / 2
+    lo, hi = p.span(b)
+    if lo < -half_along or hi > half_along:
+        raise ValueError(
+            f"{name} (axis {p.axis}) reaches beyond the building: start and end must lie in "
+            f"[{-half_along:.2f}, {half_along:.2f}] m, got [{lo:.2f}, {hi:.2f}]"
+        )
+    if hi - lo < 2 * _EDGE_M:
+        raise ValueError(f"{name}: end must exceed start by at least {2 * _EDGE_M:.2f} m")
+    if abs(p.offset) + p.thickness / 2 > half_across - _EDGE_M:
+        raise ValueError(
+            f"{name}.offset {p.offset} m puts the partition outside the building or into an outer "
+            f"wall: |offset| + thickness/2 must be at most {half_across - _EDGE_M:.2f} m"
+        )
+    spans = sorted(
+        (o.centre - o.width / 2, o.centre + o.width / 2, j) for j, o in enumerate(p.openings)
+    )
+    for s0, s1, j in spans:
+        o = p.openings[j]
+        if s0 < lo + _EDGE_M or s1 > hi - _EDGE_M:
+            raise ValueError(
+                f"{name}.openings[{j}] reaches beyond the partition: centre ± width/2 must lie in "
+                f"[{lo + _EDGE_M:.2f}, {hi - _EDGE_M:.2f}] m"
+            )
+        if o.sill + o.height > b.height - _EDGE_M:
+            raise ValueError(
+                f"{name}.openings[{j}] reaches above the ceiling: sill + height must be at most "
+                f"{b.height - _EDGE_M:.2f} m"
+            )
+    for (_, end, j), (start, _, k) in itertools.pairwise(spans):
+        if start < end + _EDGE_M:
+            raise ValueError(f"{name}.openings[{j}] and {name}.openings[{k}] overlap")
+    _check_meets_outer_openings(b, i, p)
+
+
+def _check_meets_outer_openings(b: BuildingSpec, i: int, p: PartitionSpec) -> None:
+    """A partition that runs up to an outer wall must not end inside one of its openings."""
+    lo, hi = p.span(b)
+    a0, a1 = p.across()
+    half_along = b.length / 2 if p.axis == "x" else b.width / 2
+    ends = {"west": lo, "east": hi} if p.axis == "x" else {"south": lo, "north": hi}
+    for wall, at in ends.items():
+        if abs(at) < half_along - 1e-9:
+            continue  # this end stops short of the outer wall
+        for j, o in enumerate(b.openings):
+            if o.wall == wall and o.centre - o.width / 2 < a1 and a0 < o.centre + o.width / 2:
+                raise ValueError(
+                    f"partitions[{i}] meets the {wall} wall inside openings[{j}]: move the "
+                    "partition or the opening"
+                )
+
+
+def _check_crossings(b: BuildingSpec) -> None:
+    """Where two partitions cross or meet, neither may have an opening at the junction."""
+    for i, p in enumerate(b.partitions):
+        for k, q in enumerate(b.partitions):
+            if k == i or q.axis == p.axis:
+                continue
+            q0, q1 = q.across()  # q's faces, measured along p's axis
+            lo, hi = q.span(b)  # q's extent, measured across p
+            p0, p1 = p.across()
+            if hi < p0 - _EDGE_M or lo > p1 + _EDGE_M:
+                continue  # q stops short of p
+            for j, o in enumerate(p.openings):
+                if o.centre - o.width / 2 < q1 and q0 < o.centre + o.width / 2:
+                    raise ValueError(
+                        f"partitions[{i}].openings[{j}] is blocked by partitions[{k}], which "
+                        "crosses or meets it there"
+                    )
 
 
 class ObjectSpec(_Spec):
@@ -323,8 +484,14 @@ class SceneSpec(_Spec):
             known = ", ".join(names) or "(no objects)"
             raise ValueError(f"target_object {self.target_object!r} is not an object: {known}")
         b = self.building
-        for o in self.objects:
+        for i, o in enumerate(self.objects):
             _check_inside(o, b.length / 2, b.width / 2, b.height)
+            for k, part in enumerate(b.partitions):
+                if _overlaps(o, part.footprint(b)):
+                    raise ValueError(
+                        f"objects[{i}] ({o.name!r}) at {o.position} overlaps building.partitions"
+                        f"[{k}]: move the object off the partition"
+                    )
         for i, st in enumerate(self.lidar.stations):
             where = _solid_at(self, st.position)
             if where:
@@ -356,6 +523,23 @@ def _check_inside(o: ObjectSpec, half_x: float, half_y: float, height: float) ->
         raise ValueError(f"object {o.name!r} is taller than the room")
 
 
+def _overlaps(o: ObjectSpec, rect: tuple[tuple[float, float], tuple[float, float]]) -> bool:
+    """Whether the object's (turned) footprint overlaps the axis-aligned ``rect``
+    ((x0, x1), (y0, y1)), building frame: a separating-axis test on the four edge directions."""
+    (x0, x1), (y0, y1) = rect
+    rx, ry = (x1 - x0) / 2, (y1 - y0) / 2
+    dx, dy = o.position[0] - (x0 + x1) / 2, o.position[1] - (y0 + y1) / 2
+    yaw = math.radians(o.yaw_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = o.size[0] / 2, o.size[1] / 2
+    return not (
+        abs(dx) > abs(c) * hx + abs(s) * hy + rx
+        or abs(dy) > abs(s) * hx + abs(c) * hy + ry
+        or abs(c * dx + s * dy) > hx + abs(c) * rx + abs(s) * ry
+        or abs(-s * dx + c * dy) > hy + abs(s) * rx + abs(c) * ry
+    )
+
+
 def _solid_at(spec: SceneSpec, position: Float3) -> str | None:
     """What solid (a wall, a slab, an object) the building-frame point is inside, if any."""
     b = spec.building
@@ -370,6 +554,15 @@ def _solid_at(spec: SceneSpec, position: Float3) -> str | None:
         return "a wall"
     if in_footprint and b.ceiling and b.height <= z <= b.height + b.ceiling_thickness:
         return "the ceiling"
+    for k, part in enumerate(b.partitions):
+        (x0, x1), (y0, y1) = part.footprint(b)
+        along = x if part.axis == "x" else y
+        in_opening = any(
+            abs(along - o.centre) < o.width / 2 and o.sill < z < o.sill + o.height
+            for o in part.openings
+        )
+        if x0 <= x <= x1 and y0 <= y <= y1 and 0 < z < b.height and not in_opening:
+            return f"building.partitions[{k}]"
     for o in spec.objects:
         yaw = math.radians(o.yaw_deg)
         dx, dy = x - o.position[0], y - o.position[1]

@@ -46,6 +46,18 @@ def build_truth(
     b = spec.building
     target = world.target
     origins = station_origins(world)
+    building: dict[str, Any] = {
+        "length": b.length,
+        "width": b.width,
+        "height": b.height,
+        "wall_thickness": b.wall_thickness,
+        "floor_z": 0.0,
+        "ceiling": b.ceiling,
+        "R_local_building": world.geometry.R_local_building.tolist(),
+        "walls": [w.to_dict() for w in world.geometry.walls],
+    }
+    if world.geometry.partitions:  # absent for one room, as before partitions existed
+        building["partitions"] = [p.to_dict() for p in world.geometry.partitions]
     return {
         "format": TRUTH_FORMAT,
         "seed": spec.seed,
@@ -54,16 +66,7 @@ def build_truth(
         "crs_epsg": spec.georef.epsg,
         "building_yaw_deg": b.yaw_deg,
         "building_yaw_deg_mod90": b.yaw_deg % 90.0,
-        "building": {
-            "length": b.length,
-            "width": b.width,
-            "height": b.height,
-            "wall_thickness": b.wall_thickness,
-            "floor_z": 0.0,
-            "ceiling": b.ceiling,
-            "R_local_building": world.geometry.R_local_building.tolist(),
-            "walls": [w.to_dict() for w in world.geometry.walls],
-        },
+        "building": building,
         "classification": {
             "object": CLASS_OBJECT,
             "ground": CLASS_GROUND,
