@@ -12,6 +12,7 @@ import pytest
 from pydantic import ValidationError
 from synth_helpers import local, scan
 
+from fusion.config import load_yaml
 from fusion.synth import (
     SceneOutputs,
     SceneSpec,
@@ -217,3 +218,17 @@ def test_partitions_must_agree_with_the_rest_of_the_scene() -> None:
     data["building"]["openings"] = [{"wall": "south", "centre": 1.0, "width": 1.0}]
     with pytest.raises(ValidationError, match=r"partitions\[0\] meets the south wall inside"):
         SceneSpec.model_validate(data)
+
+
+HARD = Path(__file__).resolve().parents[2] / "configs" / "examples" / "building_hard.yaml"
+
+
+def test_the_hard_scene_is_a_building_whose_target_is_a_tiny_share() -> None:
+    spec = SceneSpec.model_validate(load_yaml(HARD)["stages"]["scene"]["scene"])
+    world = build_world(spec)
+    assert len(world.geometry.partitions) == 7
+    assert len(spec.lidar.stations) == 9
+    # a coarse (1°) scan has about the full scan's shares; the target stays under 0.2 %
+    cloud = scan(world, resolution_deg=1.0)
+    target = int(np.sum(cloud.attributes["object_id"] == world.target.object_id))
+    assert 100 < target < 0.002 * len(cloud)
