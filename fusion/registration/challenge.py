@@ -24,8 +24,10 @@ from fusion.registration.config import RegistrationConfig
 from fusion.registration.prepared import (
     Prepared,
     PreparedCloud,
+    box_mask,
     fine_chain,
     fitness_of,
+    prepare_cloud,
     subset,
 )
 from fusion.registration.preprocess import nn_distances, subsample
@@ -85,14 +87,29 @@ def tight_fitness(
     return float(np.sum(weights * inside) / max(float(np.sum(weights)), 1e-300))
 
 
-def flips(source_in_target: F64, T: Sim3, angles_deg: list[float]) -> list[Sim3]:
-    """``T`` followed by a turn by each of ``angles_deg`` about each principal axis of the mapped
-    source (through its centroid): the alignments a near-symmetric object confuses with the
-    right one."""
+def rival_score(
+    ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, weights: F64
+) -> float:
+    """The score a restart is ranked by: its fitness × its structure-weighted fitness
+    (:func:`tight_fitness`). Either alone prefers some wrong alignment: the fitness one that
+    puts the floor on the ceiling, the structure-weighted one that fits the edges and leaves
+    a wall off the target; the right one has both."""
+    fitness, _, residuals, resolution = fitness_of(ps, pt, T, cfg)
+    inside = residuals <= cfg.checks.rival_distance * resolution
+    structure = float(np.sum(weights * inside) / max(float(np.sum(weights)), 1e-300))
+    return fitness * structure
+
+
+def flips(
+    source_in_target: F64, T: Sim3, angles_deg: list[float], axes: F64 | None = None
+) -> list[Sim3]:
+    """``T`` followed by a turn by each of ``angles_deg`` about each of the (3, 3) ``axes``
+    (columns; default: the principal axes of the mapped source) through the mapped source's
+    centroid: the alignments a near-symmetric object confuses with the right one."""
     from scipy.spatial.transform import Rotation
 
     c = source_in_target.mean(axis=0)
-    _, V = np.linalg.eigh(np.cov((source_in_target - c).T))
+    V = np.linalg.eigh(np.cov((source_in_target - c).T))[1] if axes is None else axes
     out = []
     for i in range(3):
         for angle in angles_deg:
@@ -152,6 +169,24 @@ def slides(
     return out
 
 
+def settled(
+    ps_sub: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, resolution: float
+) -> Sim3:
+    """``T`` slid along each structure axis of the target in turn to the peak of the overlap
+    profile (:func:`slide_profile`): a turned start whose surfaces lie parallel to the
+    target's but a storey or a wall away (a room turned upside down about the wrong centre
+    puts its floor a metre from the floor) is brought onto them before it is refined."""
+    moved = T.apply(subsample(ps_sub.xyz, 300, 0))
+    extent = float(np.max(np.ptp(moved, axis=0)))
+    lags = np.arange(-extent, extent + resolution, resolution)
+    reach = cfg.checks.inlier_distance * resolution
+    offset = np.zeros(3)
+    for axis in structure_axes(pt, 3.0 * resolution).T:
+        prof = slide_profile(moved + offset, pt, axis, lags, reach)
+        offset = offset + lags[int(np.argmax(prof))] * axis
+    return Sim3(1.0, np.eye(3), offset) @ T
+
+
 def rival_starts(
     ps: PreparedCloud,
     pt: PreparedCloud,
@@ -160,8 +195,10 @@ def rival_starts(
     cfg: RegistrationConfig,
 ) -> list[Sim3]:
     """The coarse step's distinct runner-ups (up to ``checks.restarts``), the turns of the
-    winner about the source's principal axes (``checks.flip_restarts``) and its slides by the
-    periods of repeated structure (``checks.slide_restarts``)."""
+    winner about the source's principal axes (``checks.flip_restarts``) as they are and
+    :func:`settled` onto the target's surfaces, its turns about the target's structure axes
+    settled, and its slides by the periods of repeated
+    structure (``checks.slide_restarts``)."""
     starts: list[Sim3] = []
     if cfg.checks.slide_restarts:
         starts += slides(ps, pt, T_best, cfg, max(pt.voxel, T_best.scale * ps.voxel))
@@ -169,7 +206,13 @@ def rival_starts(
         for alt in coarse.diagnostics.get("alternatives", [])[: cfg.checks.restarts]:
             starts.append(Sim3.from_matrix(np.asarray(alt["matrix"])))
     if cfg.checks.flip_restarts:
-        starts += flips(T_best.apply(ps.xyz), T_best, cfg.checks.flip_angles_deg)
+        resolution = max(pt.voxel, T_best.scale * ps.voxel)
+        moved, angles = T_best.apply(ps.xyz), cfg.checks.flip_angles_deg
+        turned = flips(moved, T_best, angles)
+        # turns about the walls' and floor's normals, settled onto the surfaces: a room
+        # upside down, its floor on the ceiling
+        walls = flips(moved, T_best, angles, structure_axes(pt, 3.0 * resolution))
+        starts += turned + [settled(ps, pt, T, cfg, resolution) for T in turned + walls]
     return starts
 
 
@@ -208,7 +251,8 @@ def restarts(
     seed: int,
 ) -> list[Try]:
     """The quick chain (:func:`quick_config`) from each of ``starts`` that passes the
-    :func:`screen`, on the source subset ``ps_sub``."""
+    :func:`screen`, on the source subset ``ps_sub``, each scored by its structure-weighted
+    fitness × fitness (:func:`rival_score`)."""
     reach = 4.0 * cfg.checks.inlier_distance * max(pt.voxel, T_best.scale * ps_sub.voxel)
     kept = screen(ps_sub, pt, T_best, starts, reach, cfg.checks.restart_screen)
     if not kept:
@@ -229,31 +273,68 @@ def restarts(
         # Independent restarts on two threads (the KD-tree queries release the GIL).
         with ThreadPoolExecutor(max_workers=2) as pool:
             refined = list(pool.map(refine, kept))
-    return [Try(fitness_of(ps_sub, pt, T_r, cfg)[0], T_r, T0.scale) for T0, T_r in refined]
+    weights = structure_weights(ps_sub.xyz)
+    return [Try(rival_score(ps_sub, pt, T_r, cfg, weights), T_r, T0.scale) for T0, T_r in refined]
 
 
 def refine_rival(
-    prep: Prepared,
+    ps: PreparedCloud,
     ps_sub: PreparedCloud,
+    pt: PreparedCloud,
     winner: Try,
     rival: Try,
     cfg: RegistrationConfig,
     seed: int,
 ) -> tuple[Try, Try]:
-    """The whole chain from ``rival`` on the subset, then winner and rival compared by the
-    structure-weighted fitness; a rival that wins is finished on every source point.
-    Returns (winner, loser), their fitness the structure-weighted one."""
+    """The whole chain from ``rival`` on the subset, then winner and rival compared by
+    :func:`rival_score`; a rival that wins is finished on every source point ``ps``.
+    Returns (winner, loser), their fitness the structure-weighted one (the ambiguity check
+    compares those: a loser that fits the edges as well is a twin, whatever its planes)."""
     weights = structure_weights(ps_sub.xyz)
-    T_r, _ = fine_chain(ps_sub, prep.pt, rival.T, cfg, seed + 200)
-    best = Try(tight_fitness(ps_sub, prep.pt, winner.T, cfg, weights), winner.T, winner.start_scale)
-    other = Try(tight_fitness(ps_sub, prep.pt, T_r, cfg, weights), T_r, rival.start_scale)
-    if other.fitness <= best.fitness:
+    T_r, _ = fine_chain(ps_sub, pt, rival.T, cfg, seed + 200)
+    best = Try(tight_fitness(ps_sub, pt, winner.T, cfg, weights), winner.T, winner.start_scale)
+    other = Try(tight_fitness(ps_sub, pt, T_r, cfg, weights), T_r, rival.start_scale)
+    if rival_score(ps_sub, pt, T_r, cfg, weights) <= rival_score(
+        ps_sub, pt, winner.T, cfg, weights
+    ):
         return best, other
     log.info("the refined rival fits better (%.3f > %.3f); taking it", other.fitness, best.fitness)
-    T_all, _ = fine_chain(
-        prep.ps, prep.pt, T_r, cfg, seed + 300, first_points=cfg.fine_first_points
-    )
+    T_all, _ = fine_chain(ps, pt, T_r, cfg, seed + 300, first_points=cfg.fine_first_points)
     return Try(other.fitness, T_all, other.start_scale), best
+
+
+def challenge_target(
+    prep: Prepared,
+    T: Sim3,
+    coarse: RegistrationResult | None,
+    ps_sub: PreparedCloud,
+    cfg: RegistrationConfig,
+    seed: int,
+) -> PreparedCloud:
+    """The prepared target the winner ``T`` and its rivals are scored on.
+
+    A rival scored on a target prepared only near the winner (:func:`focus_target`) loses
+    the points that it maps outside that crop, and a slide by one bay then looks worse than
+    it is. So when the target was focused and the rivals' region (the winner's box grown by
+    the source's extent, where slides go, and the boxes of the coarse runner-ups) reaches
+    outside the focus box, the target inside that region is prepared again (at most twice
+    ``max_target_points``)."""
+    if prep.focus is None:
+        return prep.pt
+    boxes = [T.apply(ps_sub.xyz)]
+    if coarse is not None:
+        for alt in coarse.diagnostics.get("alternatives", [])[: cfg.checks.restarts]:
+            boxes.append(Sim3.from_matrix(np.asarray(alt["matrix"])).apply(ps_sub.xyz))
+    extent = float(np.max(np.ptp(boxes[0], axis=0)))
+    margin = 0.15 * float(np.linalg.norm(np.ptp(boxes[0], axis=0)))
+    lo = np.min([b.min(axis=0) for b in boxes], axis=0) - margin
+    hi = np.max([b.max(axis=0) for b in boxes], axis=0) + margin
+    lo = np.minimum(lo, boxes[0].min(axis=0) - extent - margin)
+    hi = np.maximum(hi, boxes[0].max(axis=0) + extent + margin)
+    if np.all(lo >= prep.focus[0]) and np.all(hi <= prep.focus[1]):
+        return prep.pt
+    near = prep.target_centred[box_mask(prep.target_centred, lo, hi)]
+    return prepare_cloud(near, cfg.preprocess, 2 * cfg.preprocess.max_target_points, seed)
 
 
 def challenge(
@@ -267,10 +348,11 @@ def challenge(
     """Challenge the fine chain's ``T`` (centred frames) by the rivals; see the module."""
     t0 = time.perf_counter()
     ps_sub = subset(prep.ps, cfg.checks.restart_points, seed)
-    mine = Try(fitness_of(ps_sub, prep.pt, T, cfg)[0], T, start_scale)
+    pt = challenge_target(prep, T, coarse, ps_sub, cfg, seed)
+    mine = Try(rival_score(ps_sub, pt, T, cfg, structure_weights(ps_sub.xyz)), T, start_scale)
     tries = [
         mine,
-        *restarts(ps_sub, prep.pt, T, rival_starts(prep.ps, prep.pt, T, coarse, cfg), cfg, seed),
+        *restarts(ps_sub, pt, T, rival_starts(prep.ps, pt, T, coarse, cfg), cfg, seed),
     ]
     out = Challenge(T, start_scale)
     if len(tries) == 1:
@@ -282,8 +364,12 @@ def challenge(
         # the chain did only scores higher by the quick step's own criterion.)
         log.info("a restart fits better (%.3f > %.3f); taking it", best.fitness, mine.fitness)
         rest = cfg.model_copy(update={"fine": cfg.fine[1:]})
-        out.T, _ = fine_chain(prep.ps, prep.pt, best.T, rest, seed)
+        out.T, _ = fine_chain(prep.ps, pt, best.T, rest, seed)
         out.start_scale = best.start_scale
+        # The new winner has its own rivals (its slides by a bay, its turns): try them too.
+        starts = rival_starts(prep.ps, pt, out.T, None, cfg)
+        tries += restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
+        best = max(tries, key=lambda x: x.fitness)
     others = sorted((t for t in tries if distinct(t.T, out.T, shift)), key=lambda x: -x.fitness)
     prep.steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
     if not others or others[0].fitness < cfg.checks.max_rival_fitness * best.fitness:
@@ -291,13 +377,16 @@ def challenge(
     # A quick restart that scores close: refine it fully before calling it a rival.
     t0 = time.perf_counter()
     winner, loser = refine_rival(
-        prep, ps_sub, Try(best.fitness, out.T, out.start_scale), others[0], cfg, seed
+        prep.ps, ps_sub, pt, Try(best.fitness, out.T, out.start_scale), others[0], cfg, seed
     )
     out.T, out.start_scale = winner.T, winner.start_scale
     prep.steps.append({"step": "rival refined", "time_s": time.perf_counter() - t0})
     if distinct(loser.T, winner.T, shift):
+        c = ps_sub.xyz.mean(axis=0)
+        moved = loser.T.apply(c) - winner.T.apply(c)
         out.restart = {
             "shift": float(np.linalg.norm(loser.T.t - winner.T.t)),
+            "shift_along": [float(v) for v in moved / max(float(np.linalg.norm(moved)), 1e-300)],
             "fitness": loser.fitness,
             "share": loser.fitness / max(winner.fitness, 1e-12),
             "rotation_deg": (loser.T.inverse() @ winner.T).rotation_angle_deg(),

@@ -18,17 +18,25 @@ def check_result(
 ) -> None:
     """Raise :class:`RegistrationFailed` (with the diagnostics) when any check fails.
 
-    Checks: fitness ≥ ``min_fitness``; inlier RMSE ≤ ``max_rmse`` × ``resolution`` (target
-    units); scale inside ``scale_range``; the coarse step (when there is one) converged; no
-    rival alignment (``diagnostics["restart"]``: one that ends elsewhere, turned, scaled or
-    slid) nearly as good (ambiguity); the fine chain did not change the scale it started from
-    (the coarse step's, or the hint's) by more than ``max_fine_scale_change``.
+    Checks: fitness ≥ ``min_fitness``; the structure-weighted fitness
+    (``diagnostics["structure_fitness"]``) ≥ ``min_structure_fitness``; inlier RMSE ≤
+    ``max_rmse`` × ``resolution`` (target units); scale inside ``scale_range``; the coarse
+    step (when there is one) converged; no rival alignment (``diagnostics["restart"]``: one
+    that ends elsewhere, turned, scaled or slid) nearly as good (ambiguity); the fine chain
+    did not change the scale it started from (the coarse step's, or the hint's) by more than
+    ``max_fine_scale_change``; no weak direction (``diagnostics["degeneracy"]``).
     """
     T = result.T_target_source
     max_rmse = checks.max_rmse * resolution
     problems = []
     if result.fitness < checks.min_fitness:
         problems.append(f"fitness {result.fitness:.3f} below {checks.min_fitness:.3f}")
+    structure = result.diagnostics.get("structure_fitness")
+    if structure is not None and structure < checks.min_structure_fitness:
+        problems.append(
+            f"structure-weighted fitness {structure:.3f} below {checks.min_structure_fitness:.3f}"
+            " (the surfaces lie on the target but its edges and corners do not)"
+        )
     if not result.inlier_rmse <= max_rmse:
         problems.append(f"inlier RMSE {result.inlier_rmse:.4g} above {max_rmse:.4g}")
     lo, hi = checks.scale_range
@@ -43,10 +51,13 @@ def check_result(
     if restart and result.fitness > 0:
         share = float(restart["share"])
         if share >= checks.max_rival_fitness:
+            along = restart.get("shift_along")
+            axis = "" if along is None else ", ".join(f"{v:.2f}" for v in along)
+            where = f" along ({axis}) (a symmetric or repeated structure)" if axis else ""
             problems.append(
                 f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
                 f"{restart['scale_ratio']:.3f} / {restart.get('shift', 0.0):.3g} target units "
-                f"away reaches {share:.0%} of the best fitness"
+                f"away{where} reaches {share:.0%} of the best fitness"
             )
     start_scale = result.diagnostics.get("coarse_scale", T.scale)
     change = math.exp(abs(math.log(T.scale / start_scale)))

@@ -136,6 +136,11 @@ class ChecksConfig(StrictModel):
 
     min_fitness: float = Field(default=0.7, ge=0, le=1)
     """Least share of source points with a target point within `inlier_distance`."""
+    min_structure_fitness: float = Field(default=0.9, ge=0, le=1)
+    """Least structure-weighted fitness: the share of the source's edges, corners and curved
+    detail (each point weighted by its surface variation) within `rival_distance` of the
+    target. Floors and walls lie on some target surface under many wrong alignments (a room
+    turned upside down, a shrunk cloud in a corner); its edges and corners do not."""
     inlier_distance: float = Field(default=2.0, gt=0)
     """Inlier distance of the final fitness / RMSE, in fine resolutions."""
     max_rmse: float = Field(default=1.0, gt=0)

@@ -110,6 +110,12 @@ def near_mask(target: F64, source_in_target: F64, margin: float) -> np.ndarray:
     (speeds fine steps); all of them when fewer than 10 are inside."""
     lo = source_in_target.min(axis=0) - margin
     hi = source_in_target.max(axis=0) + margin
+    return box_mask(target, lo, hi)
+
+
+def box_mask(target: F64, lo: F64, hi: F64) -> np.ndarray:
+    """(M,) mask of the target points inside the box ``lo``..``hi``; all of them when fewer
+    than 10 are inside."""
     keep = np.all((target >= lo) & (target <= hi), axis=1)
     return keep if keep.sum() >= 10 else np.ones(len(target), bool)
 
@@ -178,6 +184,8 @@ class Prepared:
         to_target: the centring Sim3 of the target.
         T_start: the hint mapped into the centred frames; None without a hint.
         steps: the step records so far.
+        focus: the (lo, hi) corners of the box (centred target frame) that ``pt`` was
+            prepared in by :func:`focus_target`; None while ``pt`` is the whole target.
     """
 
     ps: PreparedCloud
@@ -187,6 +195,7 @@ class Prepared:
     to_target: Sim3
     T_start: Sim3 | None
     steps: list[dict[str, Any]]
+    focus: tuple[F64, F64] | None = None
 
     def uncentred(self, T: Sim3) -> Sim3:
         """``T`` between the centred frames as T_target_source between the input frames."""

@@ -19,7 +19,7 @@ import numpy as np
 from fusion.errors import ConfigError
 from fusion.geometry import estimate_similarity
 from fusion.registration.base import build_registrator
-from fusion.registration.challenge import Challenge, challenge
+from fusion.registration.challenge import Challenge, challenge, structure_weights, tight_fitness
 from fusion.registration.checks import check_result
 from fusion.registration.config import HintsConfig, RegistrationConfig, RoiConfig
 from fusion.registration.degeneracy import PoseCovariance, degeneracy_report, pose_covariance
@@ -140,15 +140,20 @@ def focus_target(
     prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
 ) -> None:
     """Prepare again, finer, the part of the target near the source mapped by ``T`` when that
-    part is less than 70 % of the prepared target (the fine steps then see it at its own
-    resolution)."""
+    part is less than 70 % of the prepared whole target, or when it reaches outside the part
+    prepared by an earlier call (the fine steps then see it at its own resolution)."""
     t0 = time.perf_counter()
     moved = T.apply(prep.ps.xyz)
     margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
-    if near_mask(prep.pt.xyz, moved, margin).sum() >= 0.7 * len(prep.pt.xyz):
+    lo, hi = moved.min(axis=0) - margin, moved.max(axis=0) + margin
+    if prep.focus is not None:
+        if np.all(lo >= prep.focus[0]) and np.all(hi <= prep.focus[1]):
+            return
+    elif near_mask(prep.pt.xyz, moved, margin).sum() >= 0.7 * len(prep.pt.xyz):
         return
     near = prep.target_centred[near_mask(prep.target_centred, moved, margin)]
     prep.pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
+    prep.focus = (lo, hi)
     check_points(prep.pt.xyz, f"{target_name} (near the coarse alignment)")
     prep.steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
 
@@ -204,11 +209,13 @@ def finish(
     check fails)."""
     ps, pt, steps = prep.ps, prep.pt, prep.steps
     fitness, rmse, residuals, resolution = fitness_of(ps, pt, T, cfg)
+    structure = tight_fitness(ps, pt, T, cfg, structure_weights(ps.xyz))
     cov = covariance_of(prep, T, cfg, resolution)
     diagnostics: dict[str, Any] = {
         "steps": steps,
         "resolution": resolution,
         "inlier_distance": cfg.checks.inlier_distance * resolution,
+        "structure_fitness": structure,
         "coarse": None if coarse is None else coarse.diagnostics,
         "coarse_scale": challenged.start_scale,
         "restart": challenged.restart,
@@ -257,4 +264,10 @@ def register_clouds(
     T, fine_steps = fine_chain(prep.ps, prep.pt, T, cfg, seed, first_points=cfg.fine_first_points)
     prep.steps.extend(fine_steps)
     challenged = challenge(prep, T, coarse, start_scale, cfg, seed)
+    if challenged.T is not T:  # a rival won (scored on the challenge's target): refine it here
+        focus_target(prep, challenged.T, cfg, seed, target_name)
+        challenged.T, steps = fine_chain(
+            prep.ps, prep.pt, challenged.T, cfg, seed, first_points=cfg.fine_first_points
+        )
+        prep.steps.extend(steps)
     return finish(prep, challenged.T, coarse, challenged, cfg, time.perf_counter() - t0)
