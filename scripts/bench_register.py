@@ -119,7 +119,8 @@ def open3d_peer(
     median, both clouds voxelised at the same physical voxel (0.16 × the scaled source's robust
     radius), normals at 2.5 and FPFH at 5 voxels, RANSAC with the similarity estimator and a
     scaled ICP on the voxelised clouds; the hypothesis with the best fitness is refined at a
-    quarter of its voxel (scaled ICP, then point-to-plane). Returns the 4×4 and the final
+    quarter of its voxel (scaled ICP at the coarse, then ever finer distances, then
+    point-to-plane). Returns the 4×4 and the final
     fitness."""
     import open3d as o3d
 
@@ -155,9 +156,13 @@ def open3d_peer(
     )
     for q in (fs, ft):
         q.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(3 * fine_voxel, 30))
-    icp = reg.registration_icp(
-        fs, ft, 2 * fine_voxel, M, scaled_icp, reg.ICPConvergenceCriteria(max_iteration=30)
-    )
+    # Coarse to fine: the coarse match is only good to about its voxel (a few degrees), out of
+    # reach of an ICP at the fine distance alone.
+    for dist in (1.5 * 0.16 * r_s * s, 4 * fine_voxel, 2 * fine_voxel):
+        icp = reg.registration_icp(
+            fs, ft, dist, M, scaled_icp, reg.ICPConvergenceCriteria(max_iteration=30)
+        )
+        M = np.asarray(icp.transformation)
     icp = reg.registration_icp(
         fs,
         ft,
