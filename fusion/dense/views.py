@@ -83,17 +83,39 @@ def _points_in_camera(scene: SfmScene, ref: int) -> F64:
     return X @ view.R_cam_world.T + view.t_cam_world
 
 
+def _frustum_depths(scene: SfmScene, ref: int) -> F64:
+    """Depths in ``ref`` of every sparse point in front of it that projects into its image,
+    whether ``ref`` observed it or not."""
+    view = scene.views[ref]
+    Xc = scene.points @ view.R_cam_world.T + view.t_cam_world
+    z = Xc[:, 2]
+    front = z > 1e-9
+    u = view.K[0, 0] * Xc[front, 0] / z[front] + view.K[0, 2]
+    v = view.K[1, 1] * Xc[front, 1] / z[front] + view.K[1, 2]
+    inside = (u >= -0.5) & (u < view.width - 0.5) & (v >= -0.5) & (v < view.height - 0.5)
+    return z[front][inside]
+
+
 def depth_range(scene: SfmScene, ref: int, margin: float) -> tuple[float, float] | None:
-    """(near, far) depths of ``ref``: its sparse points' 1st..99th depth percentiles widened
-    by ``margin`` × their extent on each side (near kept ≥ half the nearest point's depth);
-    None when it sees fewer than 8 points in front."""
-    z = _points_in_camera(scene, ref)[:, 2]
-    z = z[z > 0]
-    if len(z) < _MIN_SHARED_POINTS:
+    """(near, far) depths of ``ref``: the 1st..99th depth percentiles of its sparse points
+    widened by ``margin`` × their extent on each side (near kept ≥ half the nearest point's
+    depth); None when it sees fewer than 8 points in front.
+
+    Its points are those it observes and, as well, every sparse point in its view frustum: a
+    weakly textured foreground (an object, the floor before it) gives few points of its own in
+    an image, and a range from the observed points alone can start behind it."""
+    z_obs = _points_in_camera(scene, ref)[:, 2]
+    z_obs = z_obs[z_obs > 0]
+    if len(z_obs) < _MIN_SHARED_POINTS:
         return None
-    lo, hi = np.percentile(z, [1.0, 99.0])
+    lo, hi = np.percentile(z_obs, [1.0, 99.0])
+    z_all = _frustum_depths(scene, ref)
+    if len(z_all) >= _MIN_SHARED_POINTS:
+        lo_all, hi_all = np.percentile(z_all, [1.0, 99.0])
+        lo, hi = min(lo, lo_all), max(hi, hi_all)
+    z_min = min(float(z_obs.min()), float(z_all.min()) if len(z_all) else np.inf)
     ext = max(hi - lo, 1e-3 * hi)
-    near = max(lo - margin * ext, 0.5 * float(z.min()))
+    near = max(lo - margin * ext, 0.5 * z_min)
     return float(near), float(hi + margin * ext)
 
 
