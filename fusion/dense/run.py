@@ -111,7 +111,9 @@ def stereo_params(options: DenseOptions) -> StereoParams:
         levels=options.pyramid_levels,
         refine_steps=options.refine_steps,
         refine_passes=options.refine_passes,
-        max_cost=options.max_cost,
+        # Depth maps are cached uncut: max_cost is applied when they are fused, so changing it
+        # reuses every cached map.
+        max_cost=2.0,
     )
 
 
@@ -236,14 +238,20 @@ def compute_depth_maps(
 
 
 def _fusion_views(
-    scene: SfmScene, prepared: Sequence[PreparedView], tasks: Sequence[DepthTask]
+    scene: SfmScene,
+    prepared: Sequence[PreparedView],
+    tasks: Sequence[DepthTask],
+    max_cost: float,
 ) -> list[FusionView | None]:
+    """The cached depth maps as fusion reads them; pixels costing more than ``max_cost`` have
+    no depth."""
     views: list[FusionView | None] = [None] * len(scene.views)
     for t in tasks:
         loaded = load_depth(t.out, t.key)
         if loaded is None:
             raise OSError(f"depth map {t.out} vanished during the run")
         depth, cost, normal = loaded
+        depth = np.where(cost <= max_cost, depth, 0.0).astype(np.float32)
         p = prepared[t.index]
         rgb = read_image(p.image)
         views[t.index] = FusionView(p.K, p.R_cam_world, p.t_cam_world, depth, normal, cost, rgb)
@@ -324,7 +332,7 @@ def _run_cpu(
     stats = compute_depth_maps(tasks, executor or ExecutorConfig(), progress)
     timings["depth_maps"] = time.perf_counter() - t
     t = time.perf_counter()
-    views = _fusion_views(scene, prepared, tasks)
+    views = _fusion_views(scene, prepared, tasks, opts.max_cost)
     neighbours = [list(c.sources) for c in choices]
     cloud = fuse_depth_maps(views, neighbours, consistency_params(opts))
     timings["fusion"] = time.perf_counter() - t

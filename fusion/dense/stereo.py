@@ -376,7 +376,7 @@ def estimate_depth(
         for _ in range(params.refine_passes if lvl < level or level == 0 else 1):
             step /= 2.0
             depth, cost = refine_depth(ref_i, srcs_i, smooth_depth(depth), step, params)
-    keep = cost <= params.max_cost
+    keep = (cost <= params.max_cost) & (cost < _INVALID)
     return DepthMap(np.where(keep, depth, 0.0).astype(np.float32), cost.astype(np.float32))
 
 

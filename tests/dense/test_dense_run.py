@@ -39,6 +39,16 @@ def test_outputs(tiny_sfm: Path, tmp_path: Path) -> None:
     assert np.median(dist) < 0.004 and np.percentile(dist, 95) < 0.02
 
 
+def test_max_cost_is_applied_at_fusion_and_reuses_the_cached_maps(
+    tiny_sfm: Path, tmp_path: Path
+) -> None:
+    loose = run_dense(tiny_sfm, tmp_path / "out", FAST, executor=INLINE, progress=False)
+    tight_opts = FAST.model_copy(update={"max_cost": 0.05})
+    tight = run_dense(tiny_sfm, tmp_path / "out", tight_opts, executor=INLINE, progress=False)
+    assert all(s["cached"] for s in tight.summary["per_image"])
+    assert 0 < tight.summary["points"] < loose.summary["points"]
+
+
 _CHILD = """
 import sys
 sys.path.insert(0, {tests!r})
