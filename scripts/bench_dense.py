@@ -4,9 +4,10 @@ Synthetic demo scene (24 photos at 800×600; fusion's own SfM cameras from the d
 scene → frames → sfm stages, run once into bench_out/dense_demo unless --sfm-run names a run):
 
 * fusion: `run_dense` with its defaults;
-* SGBM peer: for each image, OpenCV StereoSGBM on the rectified pair with its best source view
-  (the same view selection), disparities turned into a depth map of the image, and the depth
-  maps fused by the same geometric consistency filter (at least 2 agreeing views);
+* SGBM peer (scripts/dense_sgbm_peer.py): for each image, OpenCV StereoSGBM on the rectified
+  pairs with its two shortest-baseline source views (the same view selection), disparities
+  turned into a depth map of the image, and the depth maps fused by the same geometric
+  consistency filter (at least 2 agreeing views);
 * the SfM's sparse cloud and the scene generator's stand-in photo cloud.
 
 Each dense method runs in a fresh process (wall time and peak memory of the process and its
@@ -16,14 +17,25 @@ share of points within 5 cm of the object's box that lie within τ of any true s
 completeness = share of the object's camera-visible surface samples within τ of the cloud;
 F-score at τ = 0.25, 0.5, 1 and 2 % of the object's largest side.
 
-Usage: .venv/bin/python scripts/bench_dense.py [--sfm-run DIR] [--out bench_out/bench_dense.json]
-       [--methods fusion sgbm sparse standin]
+fountain-P11 (`--set fountain`; ../shared/data/sfm_strecha_fountain_P11, 11 photos 3072×2048
+with metric ground-truth cameras; skipped when the folder is absent): fusion's SfM with its
+defaults (768 px features), then the dense stage at 768 px on it, and the same stage on a model
+of the ground-truth cameras (fusion's tracks re-triangulated from the true poses and
+intrinsics). The first cloud is moved into the truth frame by the similarity of the camera
+centres and compared with the second: the distances from each of its points to the nearest
+point of the ground-truth-camera cloud (median, and as a share of that cloud's extent: the
+diagonal of its 1st..99th percentile box), and the other way round.
+
+Usage: .venv/bin/python scripts/bench_dense.py [--set demo fountain] [--sfm-run DIR]
+       [--out bench_out/bench_dense.json] [--methods fusion sgbm sparse standin]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -51,10 +63,15 @@ from fusion.types import CameraView, Sim3
 TAU_SHARES = (0.0025, 0.005, 0.01, 0.02)
 BOX_MARGIN_M = 0.05
 
+SHARED = Path(os.environ.get("FUSION_SHARED_DATA", REPO.parent / "shared" / "data"))
+FOUNTAIN = "sfm_strecha_fountain_P11"
+FOUNTAIN_SIZE_PX = 768
+
 _FUSION = """
 from fusion.config import ExecutorConfig
-from fusion.dense import run_dense
-r = run_dense({sfm!r}, {out!r}, executor=ExecutorConfig(workers=2), progress=False)
+from fusion.dense import DenseOptions, run_dense
+opts = DenseOptions.model_validate({options!r})
+r = run_dense({sfm!r}, {out!r}, opts, executor=ExecutorConfig(workers=2), progress=False)
 result.update(points=r.summary['points'], time_s=r.summary['time_s'], cloud=str(r.cloud))
 """
 
@@ -149,23 +166,19 @@ def _row(name: str, res: dict[str, Any], ev: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sfm-run", type=Path, default=REPO / "bench_out" / "dense_demo")
-    ap.add_argument("--out", type=Path, default=REPO / "bench_out" / "bench_dense.json")
-    ap.add_argument("--methods", nargs="+", default=["fusion", "sgbm", "sparse", "standin"])
-    args = ap.parse_args()
+def demo(args: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """The synthetic demo scene: every method scored against the true surfaces."""
     run = args.sfm_run.resolve()
     sfm = demo_sfm(run)
     T = truth_transform(run, sfm)
     truth = Truth(run)
-    work = REPO / "bench_out" / "dense_work"
     rows, raw = [], {}
     for m in args.methods:
         if m in ("fusion", "sgbm"):
             out = work / m
+            shutil.rmtree(out, ignore_errors=True)  # no cached depth maps: time all the work
             code = (_FUSION if m == "fusion" else _SGBM).format(
-                sfm=str(sfm), out=str(out), scripts=str(REPO / "scripts")
+                sfm=str(sfm), out=str(out), scripts=str(REPO / "scripts"), options={}
             )
             res = run_measured(code)
             xyz = T.apply(read_cloud(res["cloud"]).xyz)
@@ -195,11 +208,161 @@ def main() -> None:
             (f"comp@{tag}", f"comp {tag}", ".1f"),
         ]
     print(
-        f"τ = {[round(t * 1000, 1) for t in truth.taus]} mm; visible share of the object's "
-        f"surface {truth.visible_share:.2f}"
+        f"demo: τ = {[round(t * 1000, 1) for t in truth.taus]} mm; visible share of the "
+        f"object's surface {truth.visible_share:.2f}"
     )
     print_table(rows, cols)
-    write_json(args.out, {"taus_m": truth.taus, "rows": rows, "raw": raw})
+    return {"taus_m": truth.taus, "rows": rows, "raw": raw}
+
+
+def _triangulate(P: list[np.ndarray], xy: list[np.ndarray]) -> np.ndarray:
+    """The point (3,) whose projections by the (3, 4) matrices ``P`` best meet the pixels
+    ``xy`` (linear least squares, DLT)."""
+    A = np.concatenate([np.stack([x[0] * M[2] - M[0], x[1] * M[2] - M[1]]) for M, x in zip(P, xy)])
+    X = np.linalg.svd(A)[2][-1]
+    return np.asarray(X[:3] / X[3])
+
+
+def gt_model(sfm: Path, truth_dir: Path, out: Path, max_error_px: float = 2.0) -> Path:
+    """An SfM folder (``sparse/``, ``cameras.json``) of the ground-truth cameras: fusion's model
+    with the true poses and intrinsics (PINHOLE, scaled to the model's image size), its tracks
+    (the keypoints SfM matched as one point) re-triangulated from them; points reprojecting
+    worse than ``max_error_px`` in any image, or behind a camera, are dropped."""
+    import pycolmap
+
+    from fusion.sfm.evaluate import read_strecha_cameras
+    from fusion.sfm.export import export_model
+
+    true = {c.name: c for c in read_strecha_cameras(truth_dir)}
+    rec = pycolmap.Reconstruction(str(sfm / "sparse"))
+    P: dict[int, np.ndarray] = {}
+    for image in rec.images.values():
+        gt = true[image.name]
+        cam = image.camera
+        s = cam.width / gt.width  # COLMAP's pixel corner origin: cx_colmap = (cx + 0.5) · s
+        K = np.array(
+            [
+                [gt.K[0, 0] * s, 0.0, (gt.K[0, 2] + 0.5) * s],
+                [0.0, gt.K[1, 1] * s, (gt.K[1, 2] + 0.5) * s],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        cam.model = pycolmap.CameraModelId.PINHOLE
+        cam.params = [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]  # a shared camera: all K are equal
+        image.frame.rig_from_world = pycolmap.Rigid3d(
+            pycolmap.Rotation3d(gt.R_cam_world), gt.t_cam_world
+        )
+        P[image.image_id] = K @ np.hstack([gt.R_cam_world, gt.t_cam_world[:, None]])
+    for pid in list(rec.points3D.keys()):
+        els = rec.points3D[pid].track.elements
+        Ps = [P[e.image_id] for e in els]
+        xy = [np.asarray(rec.images[e.image_id].points2D[e.point2D_idx].xy) for e in els]
+        X = _triangulate(Ps, xy)
+        proj = [M @ np.append(X, 1.0) for M in Ps]
+        err = max(
+            np.linalg.norm(p[:2] / p[2] - x) if p[2] > 0 else np.inf for p, x in zip(proj, xy)
+        )
+        if err > max_error_px:
+            rec.delete_point3D(pid)
+        else:
+            rec.points3D[pid].xyz = X
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    images_dir = Path(json.loads((sfm / "cameras.json").read_text())["images_dir"])
+    export_model(rec, out, images_dir)
+    return out
+
+
+_SFM = """
+from fusion.sfm import SfmOptions, reconstruct
+r = reconstruct({images!r}, {out!r}, SfmOptions(), progress=False)
+result.update(points=r.summary['points'], registered=r.summary['images_registered'])
+"""
+
+
+def fountain(work: Path) -> dict[str, Any] | None:
+    """fountain-P11: the dense cloud from fusion's SfM against the one from the true cameras."""
+    from fusion.sfm.evaluate import centre_errors, read_strecha_cameras
+
+    root = SHARED / FOUNTAIN
+    if not root.is_dir():
+        print(f"fountain: {root} is not present, skipped", flush=True)
+        return None
+    truth_dir = root / "gt_dense_cameras"
+    sfm = work / "fountain_sfm"
+    sfm_run = run_measured(_SFM.format(images=str(root / "images"), out=str(sfm)))
+    gt = gt_model(sfm, truth_dir, work / "fountain_gt_sfm")
+    options = {"max_image_size": FOUNTAIN_SIZE_PX}
+    runs = {}
+    for name, folder in (("fusion SfM", sfm), ("GT cameras", gt)):
+        out = work / f"{folder.name}_dense"
+        shutil.rmtree(out, ignore_errors=True)
+        code = _FUSION.format(sfm=str(folder), out=str(out), options=options)
+        runs[name] = run_measured(code)
+    ce = centre_errors(load_cameras(sfm / "cameras.json"), read_strecha_cameras(truth_dir))
+    ours = ce.T_true_sfm.apply(read_cloud(runs["fusion SfM"]["cloud"]).xyz)
+    ref = read_cloud(runs["GT cameras"]["cloud"]).xyz
+    lo, hi = np.percentile(ref, [1.0, 99.0], axis=0)
+    extent = float(np.linalg.norm(hi - lo))
+    d_ours = nearest_distance(ours, ref)
+    d_ref = nearest_distance(ref, ours)
+    rows = []
+    for name, res in runs.items():
+        row = {
+            "cloud": name,
+            "time_s": res["wall_s"],
+            "peak_mb": res["peak_rss_mb"],
+            "points": res["points"],
+        }
+        if name == "fusion SfM":
+            row.update(
+                median_mm=1000 * float(np.median(d_ours)),
+                median_share=100 * float(np.median(d_ours)) / extent,
+                p90_share=100 * float(np.percentile(d_ours, 90)) / extent,
+                back_median_share=100 * float(np.median(d_ref)) / extent,
+            )
+        rows.append(row)
+    print(
+        f"\nfountain-P11 at {FOUNTAIN_SIZE_PX} px: SfM {sfm_run['wall_s']:.1f} s, "
+        f"{sfm_run['registered']} images, camera centre error {1000 * ce.median:.1f} mm "
+        f"({100 * ce.median_relative:.3f} % of the camera extent); GT-camera cloud extent "
+        f"{extent:.2f} m; distances of the fusion-SfM cloud to the GT-camera cloud (back: GT "
+        f"cloud to it), % of that extent"
+    )
+    cols = [
+        ("cloud", "cloud", "s"),
+        ("time_s", "dense s", ".1f"),
+        ("peak_mb", "peak MB", ".0f"),
+        ("points", "points", "d"),
+        ("median_mm", "median mm", ".1f"),
+        ("median_share", "median %", ".3f"),
+        ("p90_share", "p90 %", ".3f"),
+        ("back_median_share", "back median %", ".3f"),
+    ]
+    print_table(rows, cols)
+    return {
+        "sfm": sfm_run,
+        "centre_err_median_m": ce.median,
+        "extent_m": extent,
+        "rows": rows,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", nargs="+", default=["demo"], choices=["demo", "fountain"])
+    ap.add_argument("--sfm-run", type=Path, default=REPO / "bench_out" / "dense_demo")
+    ap.add_argument("--out", type=Path, default=REPO / "bench_out" / "bench_dense.json")
+    ap.add_argument("--methods", nargs="+", default=["fusion", "sgbm", "sparse", "standin"])
+    args = ap.parse_args()
+    work = REPO / "bench_out" / "dense_work"
+    results: dict[str, Any] = {}
+    if "demo" in args.set:
+        results["demo"] = demo(args, work)
+    if "fountain" in args.set:
+        results["fountain"] = fountain(work)
+    write_json(args.out, results)
 
 
 if __name__ == "__main__":
