@@ -11,11 +11,12 @@ scene → frames → sfm stages, run once into bench_out/dense_demo unless --sfm
 * the SfM's sparse cloud and the scene generator's stand-in photo cloud.
 
 Each dense method runs in a fresh process (wall time and peak memory of the process and its
-workers). Every cloud is moved into the truth frame (the SfM clouds by the similarity of the
-SfM camera centres to the true ones) and scored on the target object as ETH3D does: accuracy =
-share of points within 5 cm of the object's box that lie within τ of any true surface;
-completeness = share of the object's camera-visible surface samples within τ of the cloud;
-F-score at τ = 0.25, 0.5, 1 and 2 % of the object's largest side.
+workers; CPU time of all its threads and, for fusion, of its depth-map workers: on a shared
+machine the steadier figure). Every cloud is moved into the truth frame (the SfM clouds by the
+similarity of the SfM camera centres to the true ones) and scored on the target object as ETH3D
+does: accuracy = share of points within 5 cm of the object's box that lie within τ of any true
+surface; completeness = share of the object's camera-visible surface samples within τ of the
+cloud; F-score at τ = 0.25, 0.5, 1 and 2 % of the object's largest side.
 
 fountain-P11 (`--set fountain`; ../shared/data/sfm_strecha_fountain_P11, 11 photos 3072×2048
 with metric ground-truth cameras; skipped when the folder is absent): fusion's SfM with its
@@ -67,20 +68,40 @@ SHARED = Path(os.environ.get("FUSION_SHARED_DATA", REPO.parent / "shared" / "dat
 FOUNTAIN = "sfm_strecha_fountain_P11"
 FOUNTAIN_SIZE_PX = 768
 
-_FUSION = """
+_CPU = """
+import time, psutil
+def _cpu():  # CPU seconds of this process's threads, but for the resource monitor's
+    mon = _mon._thread.native_id
+    t = next((t for t in psutil.Process().threads() if t.id == mon), None)
+    return time.process_time() - (0.0 if t is None else t.user_time + t.system_time)
+"""
+
+_FUSION = (
+    _CPU
+    + """
 from fusion.config import ExecutorConfig
 from fusion.dense import DenseOptions, run_dense
 opts = DenseOptions.model_validate({options!r})
+c0 = _cpu()
 r = run_dense({sfm!r}, {out!r}, opts, executor=ExecutorConfig(workers=2), progress=False)
-result.update(points=r.summary['points'], time_s=r.summary['time_s'], cloud=str(r.cloud))
+# CPU time: this process's and each depth map's in its worker.
+cpu = _cpu() - c0 + sum(s.get('cpu_s', 0.0) for s in r.summary['per_image'])
+result.update(points=r.summary['points'], time_s=r.summary['time_s'], cloud=str(r.cloud),
+              cpu_s=cpu)
 """
+)
 
-_SGBM = """
+_SGBM = (
+    _CPU
+    + """
 import sys
 sys.path.insert(0, {scripts!r})
 from dense_sgbm_peer import run_sgbm
+c0 = _cpu()
 result.update(run_sgbm({sfm!r}, {out!r}))
+result['cpu_s'] = _cpu() - c0  # all of its threads (OpenCV's too)
 """
+)
 
 
 def demo_sfm(run: Path) -> Path:
@@ -154,6 +175,7 @@ def _row(name: str, res: dict[str, Any], ev: dict[str, Any]) -> dict[str, Any]:
     row = {
         "method": name,
         "time_s": res.get("wall_s"),
+        "cpu_s": res.get("cpu_s"),
         "peak_mb": res.get("peak_rss_mb"),
         "points": res.get("points"),
         "object_points": ev["object_points"],
@@ -196,6 +218,7 @@ def demo(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     cols = [
         ("method", "method", "s"),
         ("time_s", "time s", ".1f"),
+        ("cpu_s", "CPU s", ".1f"),
         ("peak_mb", "peak MB", ".0f"),
         ("points", "points", "d"),
         ("object_points", "object pts", "d"),

@@ -128,7 +128,7 @@ def compute_depth(task: DepthTask) -> dict[str, Any]:
     """Estimate, and cache, one reference image's depth and normal maps; returns its stats."""
     if task.single_thread:
         cv2.setNumThreads(1)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     stereo = [StereoView(_grey(v.image), v.K, v.R_cam_world, v.t_cam_world) for v in task.views]
     dm = estimate_depth(stereo[0], stereo[1:], task.families, task.params)
     normal = depth_normals(dm.depth, task.views[0].K)
@@ -137,6 +137,7 @@ def compute_depth(task: DepthTask) -> dict[str, Any]:
         "name": task.name,
         "valid_fraction": float((dm.depth > 0).mean()),
         "time_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
         "cached": False,
     }
 
