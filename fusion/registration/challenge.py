@@ -1,11 +1,14 @@
 """The challenge step: the fine chain's result against rival alignments.
 
 Rivals are the coarse step's runner-ups, turns of the winner about the source's principal
-axes (the alignments a near-symmetric object confuses with the right one) and slides of the
-winner by the periods of repeated structure (rooms or bays in a row). Each is refined
-quickly on a subset; a rival that fits better takes over, and the best rival that ends
-elsewhere is refined fully and compared by the structure-weighted fitness. What it finds goes
-into the ``restart`` record that the checks judge (an ambiguous alignment is refused).
+axes and about the target's wall and floor normals (the alignments a near-symmetric object or
+a room confuses with the right one; each turn also slid onto the target's surfaces) and slides
+of the winner by the periods of repeated structure (rooms or bays in a row). All are scored on
+the target around them (:func:`challenge_target`), refined quickly on a subset and ranked by
+:func:`rival_score`; a rival that fits better takes over (and has its own rivals tried), and
+the best rival that ends elsewhere is refined fully and compared by the structure-weighted
+fitness. What it finds goes into the ``restart`` record that the checks judge (an ambiguous
+alignment is refused).
 """
 
 from __future__ import annotations
@@ -274,7 +277,14 @@ def restarts(
         with ThreadPoolExecutor(max_workers=2) as pool:
             refined = list(pool.map(refine, kept))
     weights = structure_weights(ps_sub.xyz)
-    return [Try(rival_score(ps_sub, pt, T_r, cfg, weights), T_r, T0.scale) for T0, T_r in refined]
+    # A restart whose scale ran away (a cloud shrunk to a point lies on any surface) is no
+    # rival: the scale check would refuse it.
+    limit = np.log(cfg.checks.max_fine_scale_change)
+    return [
+        Try(rival_score(ps_sub, pt, T_r, cfg, weights), T_r, T0.scale)
+        for T0, T_r in refined
+        if abs(np.log(T_r.scale / T0.scale)) <= limit
+    ]
 
 
 def refine_rival(
@@ -294,6 +304,8 @@ def refine_rival(
     T_r, _ = fine_chain(ps_sub, pt, rival.T, cfg, seed + 200)
     best = Try(tight_fitness(ps_sub, pt, winner.T, cfg, weights), winner.T, winner.start_scale)
     other = Try(tight_fitness(ps_sub, pt, T_r, cfg, weights), T_r, rival.start_scale)
+    if abs(np.log(T_r.scale / rival.T.scale)) > np.log(cfg.checks.max_fine_scale_change):
+        return best, Try(0.0, T_r, rival.start_scale)  # its scale ran away: no rival
     if rival_score(ps_sub, pt, T_r, cfg, weights) <= rival_score(
         ps_sub, pt, winner.T, cfg, weights
     ):
@@ -364,12 +376,17 @@ def challenge(
         # the chain did only scores higher by the quick step's own criterion.)
         log.info("a restart fits better (%.3f > %.3f); taking it", best.fitness, mine.fitness)
         rest = cfg.model_copy(update={"fine": cfg.fine[1:]})
-        out.T, _ = fine_chain(prep.ps, pt, best.T, rest, seed)
-        out.start_scale = best.start_scale
-        # The new winner has its own rivals (its slides by a bay, its turns): try them too.
-        starts = rival_starts(prep.ps, pt, out.T, None, cfg)
-        tries += restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
-        best = max(tries, key=lambda x: x.fitness)
+        T_rest, _ = fine_chain(prep.ps, pt, best.T, rest, seed)
+        if abs(np.log(T_rest.scale / best.T.scale)) <= np.log(cfg.checks.max_fine_scale_change):
+            out.T, out.start_scale = T_rest, best.start_scale
+        else:  # its scale ran away on every point: it is no rival
+            tries.remove(best)
+            best = max(tries, key=lambda x: x.fitness)
+        if out.T is not T:
+            # The new winner has its own rivals (its slides by a bay, its turns): try them.
+            starts = rival_starts(prep.ps, pt, out.T, None, cfg)
+            tries += restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
+            best = max(tries, key=lambda x: x.fitness)
     others = sorted((t for t in tries if distinct(t.T, out.T, shift)), key=lambda x: -x.fitness)
     prep.steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
     if not others or others[0].fitness < cfg.checks.max_rival_fitness * best.fitness:
