@@ -128,6 +128,7 @@ def open3d_peer(
     from fusion.registration.preprocess import robust_radius
 
     reg = o3d.pipelines.registration
+    o3d.utility.random.seed(0)  # RANSAC's samples: the same run twice
     c_s, c_t = np.median(source, axis=0), np.median(target, axis=0)
     r_s, r_t = robust_radius(source, c_s), robust_radius(target, c_t)
     grid = scales or scale_hypotheses(r_t / r_s, 0.2, 1.25, 1.7)
@@ -245,7 +246,10 @@ def run_pair(pair_file: str, methods: list[str]) -> dict[str, Any]:
                 M, fit = open3d_peer(source, target, scales)
                 if fit < PEER_MIN_FITNESS:
                     raise RegistrationFailed(f"peer fitness {fit:.3f}")
-                T = Sim3.from_matrix(M)
+                try:
+                    T = Sim3.from_matrix(M)
+                except ValueError as exc:  # a scale that ran away to 0: a user would see it
+                    raise RegistrationFailed(f"peer: {exc}") from exc
             else:
                 T = Sim3.from_matrix(probreg_global(source, target))
             e = errors(T, T_true, source, size)
