@@ -118,7 +118,8 @@ def open3d_peer(
     grid over 0.2–1.25 × the ratio of robust radii, or ``scales``) the source scaled about its
     median, both clouds voxelised at the same physical voxel (0.16 × the scaled source's robust
     radius), normals at 2.5 and FPFH at 5 voxels, RANSAC with the similarity estimator and a
-    scaled ICP on the voxelised clouds; the hypothesis with the best fitness is refined at a
+    scaled ICP on the voxelised clouds (a hypothesis whose scale drifts beyond ×1.5 is skipped);
+    the hypothesis with the best fitness is refined at a
     quarter of its voxel (scaled ICP at the coarse, then ever finer distances, then
     point-to-plane). Returns the 4×4 and the final
     fitness."""
@@ -147,7 +148,10 @@ def open3d_peer(
             scaled_icp,
             reg.ICPConvergenceCriteria(max_iteration=30),
         )
-        if icp.fitness > best[0]:
+        # A scale that drifted far from the hypothesis is a collapse (a source shrunk onto a
+        # patch fits anything), not a better hypothesis: skipped, as fusion skips them.
+        drift = float(np.cbrt(max(np.linalg.det(np.asarray(icp.transformation)[:3, :3]), 0.0)))
+        if icp.fitness > best[0] and 1 / 1.5 <= drift <= 1.5:
             best = (float(icp.fitness), s, np.asarray(icp.transformation))
     _, s, M = best
     fine_voxel = 0.04 * r_s * s
@@ -180,8 +184,8 @@ def open3d_peer(
     return U @ np.asarray(icp.transformation) @ S, float(icp.fitness)
 
 
-PEER_MIN_FITNESS = 0.5
-"""Peers (a) and (b) refuse a result whose final ICP fitness is below this."""
+PEER_MIN_FITNESS = 0.7
+"""Peers (a) and (b) refuse a result whose final ICP fitness is below this (as fusion does)."""
 
 
 def probreg_global(source: np.ndarray, target: np.ndarray) -> np.ndarray:
