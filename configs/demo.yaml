@@ -33,37 +33,39 @@ stages:
     inputs: {photos: frames.photos}
     max_num_features: 4096
     affine_shape: false
+  dense:
+    type: dense                # multi-view stereo on the CPU: the dense photo cloud (SfM frame)
+    inputs: {sfm_model: sfm.sfm_model}
   align:
     type: align_axes
     inputs: {lidar: scene.lidar}
     min_confidence: 0.3
   register:
-    type: register             # photo cloud (arbitrary scale, frame) onto the LiDAR: T_lidar_photo
-    inputs: {photo_cloud: scene.photo_cloud, lidar: align.lidar}
-    hints:
-      # Where the statue stands in the axis-aligned scan (a user picks this in a viewer): the
-      # statue is a small part of the whole building, and the search is surer near it.
-      roi: {centre: [500001.38, 5399999.35, 100.9], radius: 3.0}
+    type: register             # dense photo cloud (arbitrary scale, frame) onto the LiDAR
+    # No region is picked: the cameras give gravity (photos are held upright), so the search
+    # over the whole axis-aligned scan is over yaw, scale and position only.
+    inputs: {photo_cloud: dense.photo_cloud, lidar: align.lidar, cameras: dense.cameras}
+    coarse: {type: upright_fpfh}
   clip:
     type: clip                 # keep the LiDAR inside the registered photo cloud's convex hull
     inputs: {cloud: align.lidar, reference: register.registered, cameras: null, registration: null}
     method: {type: convex_hull}
   fuse:
-    type: fuse                 # weighted voxel fusion; photo colour carried onto LiDAR points
-    inputs: {lidar: clip.clipped, photo: clip.reference_clipped, cameras: null, photos: null,
-             registration: null}
+    type: fuse                 # weighted voxel fusion; colour from the photos by projection
+    inputs: {lidar: clip.clipped, photo: clip.reference_clipped, cameras: register.cameras,
+             photos: frames.photos, registration: null}
     voxel_size_m: 0.01
     coarse_factor: 2
     photo_weight: 0.5
-    colour: {method: nearest}
+    colour: {method: projection}
     photo_redundant_m: 0.03    # where the LiDAR saw, keep its geometry; photo points fill gaps
   metrics:
     type: metrics              # the LiDAR: kNN, features, object sizes; the registration vs truth
     inputs: {cloud: align.lidar, truth: scene.truth, registration: register.registration,
-             alignment: align.yaw}
+             alignment: align.yaw, cameras: dense.cameras}
   metrics_fused:
     type: metrics              # the fused cloud: the statue's size measured on it
-    inputs: {cloud: fuse.fused, truth: scene.truth, registration: null}
+    inputs: {cloud: fuse.fused, truth: scene.truth, registration: null, alignment: align.yaw}
   report:
     type: report               # runs/demo/report/report.html: open it in a browser
     inputs: {cloud: fuse.fused, reference: clip.clipped}

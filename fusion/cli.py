@@ -188,7 +188,7 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
     given = args.generated.values(args)
     cfg = build_model(MetricsConfig, given.get("stage", {}), sets=args.set)
     run = build_model(RunConfig, given.get("run", {}))
-    names = ("reference", "truth", "registration", "alignment")
+    names = ("reference", "truth", "registration", "alignment", "cameras")
     files = {k: Path(getattr(args, k)) for k in names if getattr(args, k)}
     result = evaluate(Path(args.cloud), cfg.options(run.seed, ExecutorConfig().workers), **files)
     _out(f"{args.cloud}: {result['points']:,} points ({result['evaluated_points']:,} evaluated)")

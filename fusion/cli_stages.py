@@ -75,7 +75,9 @@ _EXECUTOR = ("executor:max_memory", "executor:workers", "executor:max_in_flight"
 _FILES = {"cameras": "cameras", "registration": "registration"}
 COMMANDS: dict[str, StageCommand] = {
     "register": StageCommand(
-        "register", {"photo_cloud": "source", "lidar": "target"}, prepare=_prepare_register
+        "register",
+        {"photo_cloud": "source", "lidar": "target", "cameras": "cameras"},
+        prepare=_prepare_register,
     ),
     "align-axes": StageCommand(
         "align_axes",
@@ -125,6 +127,7 @@ ARGUMENTS: dict[str, list[tuple[Any, ...]]] = {
         [("cloud", "the cloud to evaluate")]
         + [(f"--{k}", f"the {k} input") for k in ("reference", "truth", "registration")]
         + [("--alignment", "the yaw.json of the LiDAR's axis alignment")]
+        + [("--cameras", "the registration source's cameras.json (fusion's own SfM frame)")]
         + [("--out", "write every figure to this JSON file")]
     ),
     "report": (
@@ -139,6 +142,8 @@ ARGUMENTS: dict[str, list[tuple[Any, ...]]] = {
         + [("--coarse", "a coarse registrator type or 'none'")]
         + [("--fine", "comma-separated fine chain, e.g. icp_point_to_point,gicp")]
         + [("--init", "text file with a 4x4 initial T_target_source")]
+        + [("--cameras", "the photos' cameras.json (photo frame): gravity from them; they are "
+            "written in the LiDAR frame")]
     ),
     "dense": (
         [("sfm_dir", "the sfm stage's folder (its model, cameras.json)"), OUT_DIR]

@@ -94,8 +94,9 @@ class CameraSet:
 def load_cameras(
     path: str | Path, registration: str | Path | None = None, images_dir: str | Path | None = None
 ) -> CameraSet:
-    """Cameras of a cameras.json (SfM frame; ``registration`` required) or a truth.json
-    (lidar_local; mapped by ``lidar_offset``), in the LiDAR frame.
+    """Cameras of a cameras.json (SfM frame, ``registration`` required; or the register
+    stage's, already in the LiDAR frame) or a truth.json (lidar_local; mapped by
+    ``lidar_offset``), in the LiDAR frame.
 
     Args:
         path: cameras.json or truth.json.
@@ -112,6 +113,11 @@ def load_cameras(
             T = _offset_transform(data)
             raw = data["cameras"]
             base = Path(images_dir) if images_dir else p.parent / data["files"]["photos_dir"]
+        elif data.get("frame") == "lidar":
+            # Written by the register stage: the poses are already in the LiDAR frame.
+            T = Sim3.identity()
+            raw = data["cameras"]
+            base = Path(images_dir) if images_dir else Path(str(data.get("images_dir", p.parent)))
         else:
             if registration is None:
                 raise InputError(

@@ -25,6 +25,7 @@ class MetricsOptions:
     max_points: int = 500_000
     tau_m: float | None = None
     object_sizes: bool = True
+    object_margin_m: float = 0.3
     seed: int = 0
     workers: int = 2
 
@@ -41,13 +42,15 @@ def evaluate(
     truth: Path | None = None,
     registration: Path | None = None,
     alignment: Path | None = None,
+    cameras: Path | None = None,
 ) -> dict[str, Any]:
     """kNN statistics and eigenvalue features of a cloud; with a reference, cloud-to-cloud
     figures; with a synthetic scene's truth: object sizes (per ``object_id`` when the cloud
     has that attribute, else the cloud is taken as the clipped target object standing on the
     floor) and, given a ``registration.json``, its errors against the true T_lidar_photo
     (``alignment``: the axis alignment's ``yaw.json`` when the registration's target was the
-    axis-aligned LiDAR).
+    axis-aligned LiDAR; ``cameras``: the photo frame's cameras.json when the registration's
+    source came from fusion's own SfM, whose frame the truth then places by camera centres).
 
     Raises:
         InputError: unreadable inputs, or too few points.
@@ -87,62 +90,122 @@ def evaluate(
     if truth is not None and options.object_sizes and "object_id" in cloud.attributes:
         result["objects"] = _object_sizes(cloud.xyz, cloud.attributes["object_id"], truth)
     elif truth is not None and options.object_sizes:
-        result["objects"] = [_clipped_object_size(cloud.xyz, truth, cloud_path)]
+        result["objects"] = _objects_in_place(
+            truth, cloud_path, alignment, options.object_margin_m
+        )
     if truth is not None and registration is not None:
-        result["registration"] = _registration_error(registration, truth, alignment)
+        result["registration"] = _registration_error(registration, truth, alignment, cameras)
     return result
 
 
-def _clipped_object_size(xyz: np.ndarray, truth_path: Path, cloud_path: Path) -> dict[str, Any]:
-    """The truth's target object measured as the standing object of a clipped cloud."""
+def _truth_frame(truth: Any, alignment: Path | None) -> Any:
+    """T_cloud_local: the truth's lidar_local frame into the cloud's (the LAS file frame, or
+    the axis-aligned one when ``alignment``, a yaw.json, is given)."""
+    import json
+
+    from fusion.types import Sim3
+
+    T = Sim3(1.0, np.eye(3), truth.lidar_offset)
+    if alignment is None:
+        return T
+    try:
+        T_aligned = Sim3.from_dict(json.loads(Path(alignment).read_text())["T_aligned_input"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputError(alignment, f"not a yaw.json: {exc}", field="T_aligned_input") from exc
+    return T_aligned @ T
+
+
+def _object_crops(
+    cloud_path: Path, objects: list[dict[str, Any]], T_local_cloud: Any, margin_m: float
+) -> list[np.ndarray]:
+    """For each object, the (K, 3) points of the cloud (every point: LAS/LAZ streamed by
+    chunks) within ``margin_m`` of its true box horizontally, from 0.2 m below its base to
+    ``margin_m`` above its top."""
+    from fusion.io import read_cloud
+    from fusion.io.las import iter_las_chunks
+
+    if cloud_path.suffix.lower() in (".las", ".laz"):
+        chunks = (c.xyz for c in iter_las_chunks(cloud_path, chunk_points=1_000_000))
+    else:
+        chunks = iter([read_cloud(cloud_path).xyz])
+    parts: list[list[np.ndarray]] = [[] for _ in objects]
+    for xyz in chunks:
+        local = T_local_cloud.apply(xyz)
+        for k, obj in enumerate(objects):
+            # axes: the box frame's rotation (its columns are the box axes in lidar_local)
+            axes = np.asarray(obj["box"]["axes"], dtype=np.float64)
+            half = np.asarray(obj["box"]["half_extents"], dtype=np.float64)
+            rel = (local - np.asarray(obj["box"]["centre"], dtype=np.float64)) @ axes
+            near = np.all(np.abs(rel[:, :2]) <= half[:2] + margin_m, axis=1)
+            near &= (rel[:, 2] >= -half[2] - 0.2) & (rel[:, 2] <= half[2] + margin_m)
+            parts[k].append(xyz[near])
+    return [np.concatenate(p) if p else np.empty((0, 3)) for p in parts]
+
+
+def _objects_in_place(
+    truth_path: Path, cloud_path: Path, alignment: Path | None, margin_m: float
+) -> list[dict[str, Any]]:
+    """Each of the truth's objects measured on the cloud where it stands: every point within
+    ``margin_m`` of its true box, then the standing object segmented from them (floor removed,
+    largest connected group) and its box measured. The truth only says where to look; the
+    extents come from the points. Objects with too few points there (outside a clipped cloud)
+    are left out."""
     from fusion.synth import load_truth
 
     truth = load_truth(truth_path)
-    obj = truth.target
-    name = obj["name"]
-    try:
-        seg = standing_object(xyz)
-    except ValueError as exc:
-        raise InputError(cloud_path, str(exc), field="points") from exc
-    true = [obj["size"]["length"], obj["size"]["width"], obj["size"]["height"]]
-    return {
-        "name": name,
-        "id": obj["id"],
-        "points": int(seg.mask.sum()),
-        "segmented": "standing on the floor (clipped cloud)",
-        "floor_z": seg.floor_z,
-        "extents": seg.box.extents.tolist(),
-        "yaw_deg": seg.box.yaw_deg,
-        "sizes": size_errors(seg.box.extents, true),
-    }
+    objects = truth.data["objects"]
+    crops = _object_crops(cloud_path, objects, _truth_frame(truth, alignment).inverse(), margin_m)
+    rows = []
+    for obj, xyz in zip(objects, crops, strict=True):
+        if len(xyz) < 50:
+            continue
+        try:
+            seg = standing_object(xyz)
+        except ValueError:
+            continue
+        true = [obj["size"]["length"], obj["size"]["width"], obj["size"]["height"]]
+        rows.append(
+            {
+                "name": obj["name"],
+                "id": obj["id"],
+                "points": int(seg.mask.sum()),
+                "segmented": f"standing on the floor, within {margin_m:g} m of its true box",
+                "floor_z": seg.floor_z,
+                "extents": seg.box.extents.tolist(),
+                "yaw_deg": seg.box.yaw_deg,
+                "sizes": size_errors(seg.box.extents, true),
+            }
+        )
+    if not rows:
+        raise InputError(
+            cloud_path,
+            "none of the truth's objects has points at its true place",
+            field="points",
+            expected="a cloud in the truth's frame (give the alignment input for an axis-aligned "
+            "cloud)",
+        )
+    return rows
 
 
 def _registration_error(
-    registration: Path, truth_path: Path, alignment: Path | None
+    registration: Path, truth_path: Path, alignment: Path | None, cameras: Path | None = None
 ) -> dict[str, Any]:
     """Errors of a registration.json's T_target_source against the truth's T_lidar_photo,
     mapped into the registration's target frame (the LAS file frame, or the axis-aligned
     one), the translation measured at the true object centre."""
-    import json
-
     from fusion.clip.frames import load_transform
-    from fusion.metrics.registration_error import transform_error
+    from fusion.metrics.registration_error import photo_truth, transform_error
     from fusion.synth import load_truth
-    from fusion.types import Sim3
 
     truth = load_truth(truth_path)
     T_est = load_transform(registration)  # a registration.json's T_target_source
-    T_target_local = Sim3(1.0, np.eye(3), truth.lidar_offset)  # lidar_local → LAS file frame
-    frame = "LiDAR file"
-    if alignment is not None:
-        try:
-            T_aligned = Sim3.from_dict(json.loads(Path(alignment).read_text())["T_aligned_input"])
-        except (OSError, ValueError, KeyError) as exc:
-            raise InputError(alignment, f"not a yaw.json: {exc}", field="T_aligned_input") from exc
-        T_target_local = T_aligned @ T_target_local
-        frame = "axis-aligned LiDAR"
-    T_true = T_target_local @ truth.T_lidar_photo
-    centre_photo = truth.T_lidar_photo.inverse().apply(
+    T_target_local = _truth_frame(truth, alignment)
+    frame = "LiDAR file" if alignment is None else "axis-aligned LiDAR"
+    # The photo frame: the scene's stand-in cloud's (truth.json), or that of fusion's own SfM
+    # (its cameras given), placed by the similarity of the camera centres.
+    T_local_photo = truth.T_lidar_photo if cameras is None else photo_truth(cameras, truth)
+    T_true = T_target_local @ T_local_photo
+    centre_photo = T_local_photo.inverse().apply(
         np.asarray(truth.target["box"]["centre"], dtype=np.float64)[None]
     )[0]
     err = transform_error(T_est, T_true, centre_photo)

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from fusion.types import Sim3
+
+if TYPE_CHECKING:
+    from fusion.synth.truth import SceneTruth
 
 
 @dataclass(frozen=True)
@@ -40,3 +45,42 @@ def transform_error(
     p = np.asarray(reference_point, dtype=np.float64).reshape(3)
     translation = float(np.linalg.norm(T_est.apply(p) - T_true.apply(p)))
     return TransformError(angle, translation, abs(T_est.scale / T_true.scale - 1.0))
+
+
+def photo_truth(cameras_json: str | Path, truth: SceneTruth) -> Sim3:
+    """``T_lidar_local_photo`` of a photo frame made by fusion's own SfM: the similarity taking
+    the SfM camera centres onto the true ones (Umeyama), the way the MVS benchmarks move an
+    SfM result into the ground-truth frame.
+
+    SfM cameras are paired with the true ones by image name, or, for frames picked from the
+    scene's video, through the frames' metadata beside their folder (frame ``i`` of the video
+    shows photo ``i // video_frames_per_photo``).
+
+    Raises:
+        InputError: unreadable cameras, or fewer than 3 cameras paired with the truth.
+    """
+    from fusion.atomic import read_json_object
+    from fusion.errors import InputError
+    from fusion.geometry import estimate_similarity
+    from fusion.sfm.frames import frames_sidecar
+    from fusion.types import CameraView
+
+    p = Path(cameras_json)
+    data = read_json_object(p)
+    views = [CameraView.from_dict(c) for c in data.get("cameras", [])]
+    true_views = truth.cameras
+    index = {Path(str(c.name)).name: k for k, c in enumerate(true_views)}
+    sidecar = frames_sidecar(Path(str(data.get("images_dir", p.parent))))
+    if sidecar.is_file():
+        per_photo = int(truth.data["spec"]["photos"].get("video_frames_per_photo", 1))
+        frames = read_json_object(sidecar).get("frames", [])
+        index.update({f["name"]: int(f["index"]) // per_photo for f in frames})
+    pairs = [(v.centre_world, true_views[index[v.name]].centre_world) for v in views
+             if v.name in index and index[v.name] < len(true_views)]
+    if len(pairs) < 3:
+        raise InputError(
+            p, f"{len(pairs)} cameras paired with the truth's", field="cameras",
+            expected="at least 3 (by image name, or by video frame through the frames metadata)",
+        )
+    src, dst = (np.stack(x) for x in zip(*pairs, strict=True))
+    return estimate_similarity(src, dst)

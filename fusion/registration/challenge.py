@@ -306,9 +306,9 @@ def refine_rival(
     other = Try(tight_fitness(ps_sub, pt, T_r, cfg, weights), T_r, rival.start_scale)
     if abs(np.log(T_r.scale / rival.T.scale)) > np.log(cfg.checks.max_fine_scale_change):
         return best, Try(0.0, T_r, rival.start_scale)  # its scale ran away: no rival
-    if rival_score(ps_sub, pt, T_r, cfg, weights) <= rival_score(
-        ps_sub, pt, winner.T, cfg, weights
-    ):
+    if not scale_kept(other, cfg, winner.T.scale) or rival_score(
+        ps_sub, pt, T_r, cfg, weights
+    ) <= rival_score(ps_sub, pt, winner.T, cfg, weights):
         return best, other
     log.info("the refined rival fits better (%.3f > %.3f); taking it", other.fitness, best.fitness)
     T_all, _ = fine_chain(ps, pt, T_r, cfg, seed + 300, first_points=cfg.fine_first_points)
@@ -349,6 +349,21 @@ def challenge_target(
     return prepare_cloud(near, cfg.preprocess, 2 * cfg.preprocess.max_target_points, seed)
 
 
+def scale_kept(t: Try, cfg: RegistrationConfig, winner_scale: float) -> bool:
+    """Whether ``t``'s scale is within ``checks.max_fine_scale_change`` of its start's and of
+    ``winner_scale``."""
+    most = np.log(cfg.checks.max_fine_scale_change)
+    return bool(
+        abs(np.log(t.T.scale / t.start_scale)) <= most
+        and abs(np.log(t.T.scale / winner_scale)) <= most
+    )
+
+
+def kept_scale(tries: list[Try], cfg: RegistrationConfig, winner_scale: float) -> list[Try]:
+    """The ``tries`` that kept their scale (:func:`scale_kept`)."""
+    return [t for t in tries if scale_kept(t, cfg, winner_scale)]
+
+
 def challenge(
     prep: Prepared,
     T: Sim3,
@@ -362,9 +377,17 @@ def challenge(
     ps_sub = subset(prep.ps, cfg.checks.restart_points, seed)
     pt = challenge_target(prep, T, coarse, ps_sub, cfg, seed)
     mine = Try(rival_score(ps_sub, pt, T, cfg, structure_weights(ps_sub.xyz)), T, start_scale)
+    # Tries are compared at one inlier distance in target units, where a smaller copy of the
+    # source always fits better (shrunk far enough, it lies on one patch of floor); so a
+    # restart whose scale left its start's or the winner's by more than the fine chain may
+    # change it is no rival (on its own it would be refused).
     tries = [
         mine,
-        *restarts(ps_sub, pt, T, rival_starts(prep.ps, pt, T, coarse, cfg), cfg, seed),
+        *kept_scale(
+            restarts(ps_sub, pt, T, rival_starts(prep.ps, pt, T, coarse, cfg), cfg, seed),
+            cfg,
+            T.scale,
+        ),
     ]
     out = Challenge(T, start_scale)
     if len(tries) == 1:
@@ -385,20 +408,32 @@ def challenge(
         if out.T is not T:
             # The new winner has its own rivals (its slides by a bay, its turns): try them.
             starts = rival_starts(prep.ps, pt, out.T, None, cfg)
-            tries += restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
+            fresh = restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
+            tries += kept_scale(fresh, cfg, T.scale)
             best = max(tries, key=lambda x: x.fitness)
     others = sorted((t for t in tries if distinct(t.T, out.T, shift)), key=lambda x: -x.fitness)
     prep.steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})
-    if not others or others[0].fitness < cfg.checks.max_rival_fitness * best.fitness:
+    # Rivals are quick restarts (the first fine step, a few iterations), which from a right but
+    # distant start (a room turned by half a turn about a point off its centre) rarely reach
+    # the finished chain's score: the best few that come within `rival_refine_share` of it
+    # are refined by the whole chain before they are compared.
+    least = cfg.checks.rival_refine_share * best.fitness
+    contenders = [t for t in others if t.fitness >= least][: cfg.checks.rival_refines]
+    if not contenders:
         return out
-    # A quick restart that scores close: refine it fully before calling it a rival.
     t0 = time.perf_counter()
-    winner, loser = refine_rival(
-        prep.ps, ps_sub, pt, Try(best.fitness, out.T, out.start_scale), others[0], cfg, seed
-    )
+    winner = Try(best.fitness, out.T, out.start_scale)
+    losers = []
+    for rival in contenders:
+        winner, loser = refine_rival(prep.ps, ps_sub, pt, winner, rival, cfg, seed)
+        losers.append(loser)
     out.T, out.start_scale = winner.T, winner.start_scale
-    prep.steps.append({"step": "rival refined", "time_s": time.perf_counter() - t0})
-    if distinct(loser.T, winner.T, shift):
+    prep.steps.append(
+        {"step": f"rivals refined ({len(contenders)})", "time_s": time.perf_counter() - t0}
+    )
+    rivals = [t for t in losers if distinct(t.T, winner.T, shift)]
+    if rivals:
+        loser = max(rivals, key=lambda t: t.fitness)
         c = ps_sub.xyz.mean(axis=0)
         moved = loser.T.apply(c) - winner.T.apply(c)
         out.restart = {

@@ -30,7 +30,10 @@ def check_result(
     max_rmse = checks.max_rmse * resolution
     problems = []
     if result.fitness < checks.min_fitness:
-        problems.append(f"fitness {result.fitness:.3f} below {checks.min_fitness:.3f}")
+        problems.append(
+            f"the source was not found in the target: {result.fitness:.0%} of its points lie "
+            f"on it (fitness {result.fitness:.3f} below {checks.min_fitness:.3f})"
+        )
     structure = result.diagnostics.get("structure_fitness")
     if structure is not None and structure < checks.min_structure_fitness:
         problems.append(
@@ -63,6 +66,19 @@ def check_result(
     change = math.exp(abs(math.log(T.scale / start_scale)))
     if change > checks.max_fine_scale_change:
         problems.append(f"fine steps changed the scale by ×{change:.3f}")
+    cover = result.diagnostics.get("coverage")
+    if cover is not None and cover < checks.min_coverage:
+        problems.append(
+            f"the source was not found in the target: only {cover:.0%} of the target's points "
+            f"inside the registered source's extent lie near it (at least "
+            f"{checks.min_coverage:.0%} needed)"
+        )
+    tilt = result.diagnostics.get("tilt_deg")
+    if tilt is not None and tilt > checks.max_tilt_deg:
+        problems.append(
+            f"the result tilts the levelled source by {tilt:.1f}° (its up direction, from the "
+            f"cameras' gravity, allows {checks.max_tilt_deg:g}°)"
+        )
     degeneracy = result.diagnostics.get("degeneracy")
     if degeneracy and degeneracy["verdict"] == "degenerate":
         problems += [w["words"] for w in degeneracy["weak_directions"]]

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
+import numpy as np
+
 from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
 from fusion.config import StrictModel
@@ -86,6 +88,18 @@ class HintsConfig(StrictModel):
     """The matching target points."""
     known_distance: KnownDistanceConfig | None = None
     """A known distance between two source points: gives the initial scale."""
+    source_up: Point3 | None = None
+    """The source frame's "up" direction (the register stage sets it from the `cameras` input's
+    gravity): the source is levelled first, the `upright_fpfh` coarse step then searches only
+    yaw, scale and position, and a result that tilts the levelled source by more than
+    `checks.max_tilt_deg` is refused. The target must be z-up (a scan after align_axes)."""
+
+    @field_validator("source_up")
+    @classmethod
+    def _unit_up(cls, v: Point3 | None) -> Point3 | None:
+        if v is not None and not float(np.linalg.norm(v)) > 1e-9:
+            raise ValueError("source_up must be a non-zero vector")
+        return v
 
     @field_validator("initial_transform")
     @classmethod
@@ -167,6 +181,12 @@ class ChecksConfig(StrictModel):
     the whole chain, reaches this share of the winner's structure-weighted fitness (an
     ambiguous alignment: a symmetric object). Weights are each source point's surface
     variation, so floors and walls that fit any twin alike do not dilute the comparison."""
+    rival_refines: int = Field(default=3, ge=1)
+    """At most this many of the best quick restarts that end elsewhere are refined by the whole
+    chain and compared with the winner (structure-weighted fitness)."""
+    rival_refine_share: float = Field(default=0.6, gt=0, le=1)
+    """A quick restart is refined when its quick fitness reaches this share of the winner's
+    (a quick step from a distant but right start ends well below the finished chain)."""
     rival_distance: float = Field(default=2.0, gt=0)
     """Inlier distance of the winner-versus-rival comparison, in fine resolutions."""
     max_fine_scale_change: float = Field(default=1.5, gt=1)
@@ -182,6 +202,16 @@ class ChecksConfig(StrictModel):
     as well as at the winner (a peak of the overlap profile along the axis)."""
     degeneracy: DegeneracyConfig = Field(default_factory=DegeneracyConfig)
     """The covariance and the weak-direction check."""
+    min_coverage: float = Field(default=0.8, ge=0, le=1)
+    """Least share of the target's points inside the registered source's extent that have a
+    source point within `coverage_distance` resolutions (the fitness read the other way: a
+    place of the same shape but not the one photographed leaves much of it unmatched)."""
+    coverage_distance: float = Field(default=3.0, gt=0)
+    """Distance of the coverage check, in fine resolutions."""
+    max_tilt_deg: float = Field(default=5.0, gt=0, le=180)
+    """With `hints.source_up` (gravity from the cameras), refuse a result that turns the
+    levelled source's up direction away from the target's z by more than this (photos are held
+    upright, so a fit that needs a tilt, or lays the room on its side, is wrong)."""
 
 
 def _coarse_validator(value: Any, handler: Any) -> Any:

@@ -34,6 +34,7 @@ from fusion.registration.prepared import (
     step_record,
 )
 from fusion.registration.preprocess import check_points, subsample
+from fusion.sfm.gravity import rotation_onto
 from fusion.types import F64, RegistrationResult, Sim3
 
 __all__ = ["PreparedCloud", "RegistrationOutcome", "register_clouds"]
@@ -93,6 +94,42 @@ def initial_from_hints(hints: HintsConfig) -> Sim3 | None:
     return None
 
 
+def level_rotation(hints: HintsConfig) -> F64:
+    """(3, 3) rotation taking the source's ``hints.source_up`` onto +z (the identity without
+    one)."""
+    if hints.source_up is None:
+        return np.eye(3)
+    return rotation_onto(np.asarray(hints.source_up, dtype=np.float64), np.array([0.0, 0.0, 1.0]))
+
+
+def tilt_deg(prep: Prepared, T: Sim3) -> float:
+    """Angle in degrees by which ``T`` (centred frames) turns the levelled source's +z away
+    from the target's +z."""
+    z = T.R[:, 2]
+    return float(np.degrees(np.arccos(np.clip(z[2] / np.linalg.norm(z), -1.0, 1.0))))
+
+
+def coverage(prep: Prepared, T: Sim3, cfg: RegistrationConfig, resolution: float) -> float:
+    """Share of the prepared target's points inside the mapped source's extent (its 2–98 %
+    box, shrunk by 5 % of its size on each side) with a source point within
+    ``checks.coverage_distance`` resolutions: the fitness read the other way. A wrong place of
+    the same shape (another room, with its walls scaled onto these) leaves much of the
+    target's surface there unmatched; the right one covers it."""
+    moved = T.apply(prep.ps.xyz)
+    lo, hi = np.percentile(moved, [2.0, 98.0], axis=0)
+    pad = 0.05 * (hi - lo)
+    target = prep.pt.xyz
+    inside = target[np.all((target >= lo + pad) & (target <= hi - pad), axis=1)]
+    if len(inside) == 0:
+        return 0.0
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(moved).query(
+        inside, k=1, distance_upper_bound=cfg.checks.coverage_distance * resolution
+    )
+    return float(np.isfinite(d).mean())
+
+
 def prepare(
     source_xyz: F64, target_xyz: F64, cfg: RegistrationConfig, seed: int, names: tuple[str, str]
 ) -> Prepared:
@@ -105,8 +142,11 @@ def prepare(
     if cfg.hints.roi is not None:
         tgt = check_points(crop_roi(tgt, cfg.hints.roi), f"{target_name} (inside the ROI)")
     T_init = initial_from_hints(cfg.hints)
-    # A median of 100k points is as good a reference as that of all of them.
-    to_src = Sim3(1.0, np.eye(3), -np.median(subsample(src, _COUNT_SAMPLE, seed), axis=0))
+    # A median of 100k points is as good a reference as that of all of them; with a known
+    # "up" the source's centred frame is also levelled (z-up, like the target).
+    R_level = level_rotation(cfg.hints)
+    centre_src = R_level @ np.median(subsample(src, _COUNT_SAMPLE, seed), axis=0)
+    to_src = Sim3(1.0, R_level, -centre_src)
     to_tgt = Sim3(1.0, np.eye(3), -np.median(subsample(tgt, _COUNT_SAMPLE, seed), axis=0))
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=2) as pool:
@@ -130,6 +170,12 @@ def coarse_step(
     coarse step, the hint itself (or the identity when there is none)."""
     if cfg.coarse is None:
         return (prep.T_start if prep.T_start is not None else Sim3.identity()), None
+    if cfg.coarse.type == "upright_fpfh" and cfg.hints.source_up is None:
+        raise ConfigError(
+            "the upright_fpfh coarse step needs the source's up direction: give the register "
+            "stage its `cameras` input (gravity from the cameras) or set hints.source_up",
+            key="coarse.type",
+        )
     reg = build_registrator(cfg.coarse)
     res = reg.register(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)
     prep.steps.append(step_record(f"coarse:{cfg.coarse.type}", res))
@@ -222,6 +268,8 @@ def finish(
         "source_points_used": len(ps.xyz),
         "target_points_used": len(pt.xyz),
         **degeneracy_report(cov, cfg.checks.degeneracy),
+        "tilt_deg": None if cfg.hints.source_up is None else tilt_deg(prep, T),
+        "coverage": coverage(prep, T, cfg, resolution),
     }
     result = RegistrationResult(
         T_target_source=prep.uncentred(T),

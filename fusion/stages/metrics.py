@@ -28,8 +28,11 @@ class MetricsConfig(StageConfig):
     """Threshold of precision / recall / F-score, in the clouds' units; unset: 5 × the
     reference's median nearest-neighbour spacing."""
     object_sizes: bool = True
-    """With a truth file and an `object_id` attribute: measure each object's oriented
-    bounding box and compare it with the true sizes."""
+    """With a truth file: measure each object and compare it with the true sizes (with an
+    `object_id` attribute, the oriented box of each object's points; otherwise the object
+    standing within `object_margin_m` of its true box, segmented from the floor)."""
+    object_margin_m: float = Field(default=0.3, gt=0)
+    """How far around an object's true box its points are looked for (m)."""
 
     def options(self, seed: int, workers: int) -> MetricsOptions:
         """The options of :func:`~fusion.metrics.evaluate.evaluate` this config asks for."""
@@ -39,6 +42,7 @@ class MetricsConfig(StageConfig):
             max_points=self.max_points,
             tau_m=self.tau_m,
             object_sizes=self.object_sizes,
+            object_margin_m=self.object_margin_m,
             seed=seed,
             workers=workers,
         )
@@ -56,6 +60,7 @@ class MetricsStage(Stage):
         "truth": False,
         "registration": False,
         "alignment": False,
+        "cameras": False,
     }
     outputs = ("metrics",)
     summary = "quality metrics of a cloud (kNN, covariance features, C2C, P/R/F, sizes)"
@@ -71,6 +76,7 @@ class MetricsStage(Stage):
             truth=ctx.inputs.get("truth"),
             registration=ctx.inputs.get("registration"),
             alignment=ctx.inputs.get("alignment"),
+            cameras=ctx.inputs.get("cameras"),
         )
         out = write_json_atomic(ctx.out_dir / "metrics.json", result)
         return StageResult(artefacts={"metrics": out}, metrics=summary(result))

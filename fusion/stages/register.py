@@ -1,5 +1,11 @@
 """The ``register`` stage: find T_lidar_photo (a similarity) mapping the photo cloud onto the
-LiDAR, write registration.json, the registered cloud and a residual histogram."""
+LiDAR, write registration.json, the registered cloud and a residual histogram.
+
+With the optional ``cameras`` input (the SfM or dense stage's cameras.json) the cameras' image
+axes give gravity in the photo frame (:mod:`fusion.sfm.gravity`): the photo cloud is levelled,
+the `upright_fpfh` coarse step searches only yaw, scale and position over the whole scan, a
+tilted result is refused, and the cameras are written in the LiDAR frame (``cameras.json``).
+"""
 
 from __future__ import annotations
 
@@ -13,6 +19,11 @@ from fusion.registration.config import RegistrationConfig
 from fusion.registration.outputs import write_outputs
 from fusion.registration.reading import read_points
 from fusion.registration.run import register_clouds
+from fusion.registration.cameras import (
+    read_views,
+    with_camera_gravity,
+    write_registered_cameras,
+)
 
 
 class RegisterConfig(StageConfig, RegistrationConfig):
@@ -22,6 +33,12 @@ class RegisterConfig(StageConfig, RegistrationConfig):
     """The stage type: `register`."""
     seed: int | None = Field(default=None, ge=0)
     """Seed of the random sampling (RANSAC, subsets); unset: the run's seed."""
+    camera_gravity: bool = True
+    """With the `cameras` input and no `hints.source_up`: take the photo frame's up direction
+    from the cameras (photos are held upright)."""
+    max_camera_roll_deg: float = Field(default=15.0, gt=0)
+    """Camera gravity is not used (a warning says so) when the cameras' x axes scatter about
+    the horizontal by more than this RMS angle (the photos were not held upright)."""
 
 
 @register_stage
@@ -30,8 +47,8 @@ class RegisterStage(Stage):
 
     type_name = "register"
     Config = RegisterConfig
-    inputs: ClassVar[dict[str, bool]] = {"photo_cloud": True, "lidar": True}
-    outputs = ("registration", "registered", "residuals")
+    inputs: ClassVar[dict[str, bool]] = {"photo_cloud": True, "lidar": True, "cameras": False}
+    outputs = ("registration", "registered", "residuals", "cameras")
     summary = "register the photo cloud onto the LiDAR: scale search, coarse, fine, checks"
 
     def run(self, ctx: StageContext) -> StageResult:
@@ -44,10 +61,13 @@ class RegisterStage(Stage):
         limit = cfg.preprocess.max_read_points
         source = read_points(src_path, max_points=limit, seed=seed)
         target = read_points(tgt_path, max_points=limit, seed=seed)
+        cameras = ctx.inputs.get("cameras")
+        views = None if cameras is None else read_views(cameras)
+        reg_cfg = with_camera_gravity(cfg, views, cameras)
         outcome = register_clouds(
             source.xyz,
             target.xyz,
-            cfg,
+            reg_cfg,
             seed=seed,
             source_name=str(src_path),
             target_name=str(tgt_path),
@@ -55,6 +75,10 @@ class RegisterStage(Stage):
         paths = write_outputs(
             outcome, source, ctx.out_dir, source=str(src_path), target=str(tgt_path)
         )
+        if views is not None and cameras is not None:
+            paths["cameras"] = write_registered_cameras(
+                cameras, views, outcome.result.T_target_source, ctx.out_dir / "cameras.json"
+            )
         res = outcome.result
         return StageResult(
             artefacts=paths,

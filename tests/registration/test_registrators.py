@@ -10,7 +10,9 @@ from fusion.registration import build_registrator, known_names, registry
 
 # Fine registrators start from a perturbed truth; rigid ones keep the scale they are given.
 SCALE_FREE = {"icp_point_to_point", "cpd", "cpd_probreg"}
-COARSE = {"ransac_fpfh", "fgr_fpfh"}
+# upright_fpfh samples yaw only; on this compact pair its trimmed-ICP refinement still reaches
+# the tilted truth, so it is held to the coarse tolerance like the others.
+COARSE = {"ransac_fpfh", "fgr_fpfh", "upright_fpfh"}
 # Learned types (committed small models) run with their classical refinement: deepgmr from the
 # identity like a coarse step, rpmnet from the perturbed truth like a fine one; with ICP after
 # the network the fine tolerances apply.

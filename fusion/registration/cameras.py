@@ -1,0 +1,89 @@
+"""The photo side's cameras in a registration: gravity from them, and them in the LiDAR frame.
+
+The register stage's optional ``cameras`` input (a cameras.json of the sfm or dense stage, in the
+photo frame) does two jobs: the cameras' image axes give the photo frame's up direction
+(``hints.source_up``, see :mod:`fusion.sfm.gravity`), and after the registration the same
+cameras mapped by T_lidar_photo are written as ``cameras.json`` in the LiDAR frame (``frame:
+"lidar"``), ready for clipping by cameras and colouring by projection.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from fusion.atomic import read_json_object, write_json_atomic
+from fusion.clip.frames import map_camera
+from fusion.errors import InputError
+from fusion.sfm.gravity import estimate_gravity
+from fusion.types import CameraView, Sim3
+
+log = logging.getLogger(__name__)
+
+LIDAR_FRAME = "lidar"
+"""``frame`` of a cameras.json whose poses are already in the LiDAR frame."""
+
+
+def read_views(path: str | Path) -> list[CameraView]:
+    """The cameras of a cameras.json (photo frame).
+
+    Raises:
+        InputError: unreadable file or invalid camera records.
+    """
+    p = Path(path)
+    data = read_json_object(p)
+    try:
+        views = [CameraView.from_dict(c) for c in data["cameras"]]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(p, f"invalid camera record: {exc}", field="cameras") from exc
+    if data.get("frame") == LIDAR_FRAME:
+        raise InputError(
+            p,
+            "holds cameras already in the LiDAR frame",
+            field="frame",
+            expected="the sfm or dense stage's cameras.json (photo frame)",
+        )
+    return views
+
+
+def with_camera_gravity(cfg: Any, views: list[CameraView] | None, source: Any) -> Any:
+    """``cfg`` (a RegisterConfig) with ``hints.source_up`` from the cameras' gravity, when
+    there are cameras, ``camera_gravity`` is on and no up direction was given; unchanged when
+    the cameras' roll scatter exceeds ``max_camera_roll_deg`` (with a warning)."""
+    if views is None or not cfg.camera_gravity or cfg.hints.source_up is not None:
+        return cfg
+    g = estimate_gravity(views, source=None if source is None else str(source))
+    if g.spread_deg > cfg.max_camera_roll_deg:
+        log.warning(
+            "%s: the cameras' x axes scatter %.1f° about the horizontal (more than %.0f°): the "
+            "photos were not held upright, so their gravity is not used",
+            source,
+            g.spread_deg,
+            cfg.max_camera_roll_deg,
+        )
+        return cfg
+    up = tuple(float(v) for v in -g.down)
+    log.info(
+        "gravity from %d cameras (%s): up %s in the photo frame, roll scatter %.1f°",
+        g.n_cameras,
+        g.method,
+        ", ".join(f"{v:.3f}" for v in up),
+        g.spread_deg,
+    )
+    hints = cfg.hints.model_copy(update={"source_up": up})
+    return cfg.model_copy(update={"hints": hints})
+
+
+def write_registered_cameras(
+    source: str | Path, views: list[CameraView], T_lidar_photo: Sim3, path: Path
+) -> Path:
+    """Write ``views`` mapped by ``T_lidar_photo`` as a cameras.json in the LiDAR frame (the
+    input's other fields kept: its images folder, its conventions)."""
+    data = read_json_object(Path(source))
+    data.update(
+        frame=LIDAR_FRAME,
+        registered_from=str(source),
+        cameras=[map_camera(v, T_lidar_photo).to_dict() for v in views],
+    )
+    return write_json_atomic(path, data)

@@ -1,0 +1,208 @@
+"""Coarse global registration of two **upright** clouds: FPFH + a 2-point RANSAC over yaw, scale
+and translation, over scale hypotheses.
+
+When both clouds are z-up (the LiDAR after ``align_axes``; the photo cloud levelled by the
+gravity its cameras give, see :mod:`fusion.sfm.gravity`) the similarity between them has four
+degrees of freedom plus the scale: a turn about z, a scale and a translation. Two point
+correspondences fix all of them (yaw from their horizontal offsets, scale from their lengths,
+translation from either point), where a general similarity needs three, so a sample is right
+with probability ``w²`` rather than ``w³`` for an inlier share ``w``; and a sample whose
+vertical and horizontal lengths do not scale alike is dropped before it is scored. That is
+what makes a small photographed place findable in a whole building's scan with no region
+picked: the target's features are computed on the whole voxelised scan (up to
+``target_points_ratio × max_points`` voxels, not a thin random subset of them), and the few
+right correspondences among many wrong ones still win.
+
+The scale hypotheses, the voxels per hypothesis, the refinement and the scoring are those of
+:mod:`fusion.registration.classical.ransac` (see its docstring); only the matcher differs.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+from scipy.spatial import cKDTree
+
+from fusion.registration.base import register_registrator
+from fusion.registration.classical.ransac import _FeatureConfig, _FeatureRegistrator
+from fusion.types import F64
+
+
+class UprightFpfhConfig(_FeatureConfig):
+    """FPFH + 2-point upright RANSAC (yaw, scale, translation) over scale hypotheses; both
+    clouds must be z-up (the register stage levels the photo cloud by its cameras' gravity)."""
+
+    type: Literal["upright_fpfh"] = "upright_fpfh"
+    """`upright_fpfh`."""
+    max_iterations: int = Field(default=20_000, gt=0)
+    """Two-point samples drawn per scale hypothesis."""
+    candidates_per_point: int = Field(default=3, ge=1)
+    """Each source point is paired with its this-many nearest target points in feature space
+    (the right one is often not the first among a building's many similar surfaces)."""
+    target_points_ratio: float = Field(default=60.0, gt=0)
+    """At most this many times `max_points` target voxels get features: the whole scan at the
+    hypothesis's voxel, so the photographed part keeps its full density."""
+    extent_ratio_range: tuple[float, float] = (0.05, 1.25)
+    """Scale hypotheses span `[lo, hi] × R_target / R_source` (robust radii): the photographed
+    place may be a twentieth of the scan's radius (one room of a building)."""
+    hypothesis_step: float = Field(default=1.5, gt=1)
+    """Ratio between successive scale hypotheses (each sample solves its own scale)."""
+    accept_fitness: float | None = Field(default=None, gt=0, le=1)
+    """Stop at the first hypothesis whose coarse fitness reaches this; null: try every
+    hypothesis (a scan's floor fits any scale well, so early stops are unsafe here)."""
+    max_tilt_deg: float = Field(default=3.0, gt=0)
+    """A sample whose vertical offset does not scale like its length within this angle (the
+    pair would need a tilt) is dropped."""
+    min_sample_spacing: float = Field(default=3.0, gt=0)
+    """The two points of a sample are at least this many voxels apart horizontally (shorter
+    baselines give a noisy yaw)."""
+    mutual_filter: bool = False
+    """Keep only mutual nearest neighbours in feature space (fewer, surer pairs)."""
+
+
+_BATCH = 4000
+"""Two-point samples drawn and scored at once."""
+
+
+def _features(f: Any) -> F64:
+    return np.ascontiguousarray(np.asarray(f.data, dtype=np.float64).T)
+
+
+def upright_models(p: F64, q: F64, i: np.ndarray, j: np.ndarray) -> tuple[F64, F64, F64]:
+    """(yaw rad, scale, translation) of the 4-DoF similarity mapping each sample's two source
+    points ``p[i], p[j]`` onto the target points ``q[i], q[j]`` (z-up frames)."""
+    dp, dq = p[j] - p[i], q[j] - q[i]
+    yaw = np.arctan2(dq[:, 1], dq[:, 0]) - np.arctan2(dp[:, 1], dp[:, 0])
+    scale = np.linalg.norm(dq, axis=1) / np.maximum(np.linalg.norm(dp, axis=1), 1e-12)
+    c, s = np.cos(yaw), np.sin(yaw)
+    mid_p, mid_q = 0.5 * (p[i] + p[j]), 0.5 * (q[i] + q[j])
+    rx = c * mid_p[:, 0] - s * mid_p[:, 1]
+    ry = s * mid_p[:, 0] + c * mid_p[:, 1]
+    t = mid_q - scale[:, None] * np.stack([rx, ry, mid_p[:, 2]], axis=1)
+    return yaw, scale, t
+
+
+def fit_upright(p: F64, q: F64) -> F64:
+    """The 4 × 4 least-squares yaw + scale + translation taking (N, 3) ``p`` onto ``q``."""
+    mp, mq = p.mean(axis=0), q.mean(axis=0)
+    a, b = p - mp, q - mq
+    yaw = np.arctan2(
+        np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])
+    )
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    scale = float(np.sum((a @ R.T) * b) / max(float(np.sum(a * a)), 1e-12))
+    T = np.eye(4)
+    T[:3, :3] = scale * R
+    T[:3, 3] = mq - scale * R @ mp
+    return T
+
+
+class UprightFpfh(_FeatureRegistrator):
+    """FPFH correspondences, then a vectorised 2-point RANSAC over yaw, scale and translation."""
+
+    def _match(self, src: Any, tgt: Any, voxel: float, seed: int) -> F64:  # type: ignore[override]
+        """The 4 × 4 best upright similarity of the FPFH correspondences of the source and
+        target :class:`~fusion.registration.preprocess.Features` (numpy sampler, ``seed``)."""
+        cfg = self.cfg
+        assert isinstance(cfg, UprightFpfhConfig)
+        p, q = self._correspondences(src.xyz, tgt.xyz, _features(src.fpfh), _features(tgt.fpfh))
+        if len(p) < 3:
+            raise ValueError("too few correspondences")
+        dist = cfg.distance_factor * voxel
+        rng = np.random.default_rng(seed)
+        best, best_count = None, -1
+        for _ in range(max(1, cfg.max_iterations // _BATCH)):
+            i, j = rng.integers(0, len(p), (2, _BATCH))
+            keep = self._plausible(p, q, i, j, voxel)
+            if not keep.any():
+                continue
+            yaw, scale, t = upright_models(p, q, i[keep], j[keep])
+            counts = self._count(p, q, yaw, scale, t, dist)
+            k = int(np.argmax(counts))
+            if counts[k] > best_count:
+                best_count, best = int(counts[k]), (float(yaw[k]), float(scale[k]), t[k])
+        if best is None:
+            raise ValueError("no plausible sample")
+        inl = self._inliers(p, q, *best, dist)
+        return fit_upright(p[inl], q[inl]) if inl.sum() >= 3 else _matrix(*best)
+
+    def _correspondences(self, xs: F64, xt: F64, fs: F64, ft: F64) -> tuple[F64, F64]:
+        """Source and target points of the feature-space pairs: each source point with its
+        ``candidates_per_point`` nearest target features (optionally mutual only)."""
+        cfg = self.cfg
+        assert isinstance(cfg, UprightFpfhConfig)
+        k = min(cfg.candidates_per_point, len(xt))
+        _, idx = cKDTree(ft).query(fs, k=k, workers=2)
+        idx = idx.reshape(len(xs), k)
+        src = np.repeat(np.arange(len(xs)), k)
+        tgt = idx.ravel()
+        if cfg.mutual_filter:
+            _, back = cKDTree(fs).query(ft[tgt], k=1, workers=2)
+            keep = back == src
+            src, tgt = src[keep], tgt[keep]
+        return xs[src], xt[tgt]
+
+    def _plausible(self, p: F64, q: F64, i: np.ndarray, j: np.ndarray, voxel: float) -> np.ndarray:
+        """Samples whose two pairs could be related by an upright similarity within the scale
+        drift: distinct, horizontally apart, and with vertical offsets scaling like lengths."""
+        cfg = self.cfg
+        assert isinstance(cfg, UprightFpfhConfig)
+        dp, dq = p[j] - p[i], q[j] - q[i]
+        hp, hq = np.linalg.norm(dp[:, :2], axis=1), np.linalg.norm(dq[:, :2], axis=1)
+        lp, lq = np.linalg.norm(dp, axis=1), np.linalg.norm(dq, axis=1)
+        ratio = lq / np.maximum(lp, 1e-12)
+        drift = cfg.max_scale_drift
+        tilt = np.abs(np.arctan2(dq[:, 2], hq) - np.arctan2(dp[:, 2], hp))
+        return (
+            (hp >= cfg.min_sample_spacing * voxel)
+            & (hq >= cfg.min_sample_spacing * voxel)
+            & (ratio >= 1.0 / drift)
+            & (ratio <= drift)
+            & (tilt <= np.radians(cfg.max_tilt_deg) + 2.0 * voxel / np.maximum(lq, 1e-12))
+        )
+
+    @staticmethod
+    def _count(p: F64, q: F64, yaw: F64, scale: F64, t: F64, dist: float) -> np.ndarray:
+        """Correspondences within ``dist`` under each of the models, in blocks of models."""
+        out = np.empty(len(yaw), dtype=np.int64)
+        block = max(1, 2_000_000 // max(len(p), 1))
+        for a in range(0, len(yaw), block):
+            c, s = np.cos(yaw[a : a + block]), np.sin(yaw[a : a + block])
+            sc = scale[a : a + block]
+            x = sc[:, None] * (c[:, None] * p[None, :, 0] - s[:, None] * p[None, :, 1])
+            y = sc[:, None] * (s[:, None] * p[None, :, 0] + c[:, None] * p[None, :, 1])
+            z = sc[:, None] * p[None, :, 2]
+            tt = t[a : a + block]
+            d2 = (
+                (x + tt[:, :1] - q[None, :, 0]) ** 2
+                + (y + tt[:, 1:2] - q[None, :, 1]) ** 2
+                + (z + tt[:, 2:3] - q[None, :, 2]) ** 2
+            )
+            out[a : a + block] = (d2 <= dist * dist).sum(axis=1)
+        return out
+
+    @staticmethod
+    def _inliers(p: F64, q: F64, yaw: float, scale: float, t: F64, dist: float) -> np.ndarray:
+        T = _matrix(yaw, scale, t)
+        moved = p @ T[:3, :3].T + T[:3, 3]
+        return np.linalg.norm(moved - q, axis=1) <= dist
+
+
+def _matrix(yaw: float, scale: float, t: F64) -> F64:
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = scale * np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    T[:3, 3] = t
+    return T
+
+
+register_registrator(
+    "upright_fpfh",
+    UprightFpfhConfig,
+    lambda cfg: UprightFpfh(cfg),
+    "coarse: FPFH + 2-point upright RANSAC (yaw, scale, translation) over scale hypotheses; "
+    "both clouds z-up (the photo cloud levelled by its cameras' gravity)",
+)
