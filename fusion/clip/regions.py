@@ -96,7 +96,7 @@ def remove_outliers(xyz: F64, k: int, sigma: float) -> B:
     n = len(xyz)
     if k <= 0 or n <= k + 1:
         return np.ones(n, dtype=bool)
-    d, _ = cKDTree(xyz).query(xyz, k=k + 1, workers=1)
+    d, _ = cKDTree(xyz).query(xyz, k=k + 1, workers=-1)
     mean_d = d[:, 1:].mean(axis=1)
     med = float(np.median(mean_d))
     mad = 1.4826 * float(np.median(np.abs(mean_d - med)))

@@ -113,10 +113,10 @@ class ClipStage(Stage):
             "cloud_removed": counts.removed,
         }
         if reference is not None:
-            mask = region.contains(reference.xyz)
             inliers = inputs.diagnostics.get("reference_inliers")
-            if inliers is not None:
-                mask &= inliers
+            # A convex hull is the (grown) hull of its reference's inliers, so they are inside
+            # it by construction and the outliers are out: no need to test a million points.
+            mask = region.contains(reference.xyz) if inliers is None else inliers
             artefacts["reference_clipped"] = ctx.out_dir / "reference_clipped.ply"
             write_cloud(artefacts["reference_clipped"], reference.select(mask))
             kept = int(mask.sum())
