@@ -17,6 +17,8 @@ import re
 import sys
 from typing import Any
 
+import numpy as np
+
 from fusion.atomic import write_text_atomic
 from fusion.errors import FusionError
 from fusion.experiments import aggregate, collect_runs, load_or_fail
@@ -97,6 +99,104 @@ def tables(agg: list[dict[str, Any]]) -> list[tuple[str, list[str], list[list[st
             )
         )
     return out
+
+
+SEED_TABLE2_PCT = (1.60, 4.80, 0.20, 1.18, 13.78, 12.60, 2.00)
+"""The seed study's object-size errors on its hybrid clouds (its Table 2), percent."""
+
+RIGHT = {"rotation_deg": 0.5, "scale_rel": 0.005, "translation_m": 0.02}
+"""A registration counts as right within these errors against the truth (else it is a wrong
+result; a refused one is a failure, never a success)."""
+
+
+def registration_outcomes(out: Any) -> list[dict[str, Any]]:
+    """One row per run under ``out`` (complete or failed): its registration's outcome against
+    the truth: ``right``, ``wrong`` (accepted outside :data:`RIGHT`), ``refused`` (the
+    register stage failed) or ``failed`` (another stage failed, or the run is unfinished)."""
+    import json
+
+    rows = []
+    for manifest in sorted(out.glob("*/*/rep*/manifest.json")):
+        data = json.loads(manifest.read_text())
+        rep = manifest.parent
+        row: dict[str, Any] = {"scene": rep.parent.parent.name, "run": rep.name}
+        reg = (data.get("metrics") or {}).get("metrics") or {}
+        if data.get("status") == "failed":
+            row["outcome"] = "refused" if data.get("failed_stage") == "register" else "failed"
+            row["error"] = str(data.get("error", ""))[:200]
+        elif "registration_rotation_deg" in reg:
+            err = {
+                "rotation_deg": reg["registration_rotation_deg"],
+                "scale_rel": reg["registration_scale_rel"],
+                "translation_m": reg["registration_translation_m"],
+            }
+            row.update(err)
+            ok = all(err[k] <= v for k, v in RIGHT.items())
+            row["outcome"] = "right" if ok else "wrong"
+        else:
+            row["outcome"] = "failed" if data.get("status") == "complete" else "unfinished"
+        rows.append(row)
+    return rows
+
+
+def registration_table(rows: list[dict[str, Any]]) -> tuple[str, list[str], list[list[str]]]:
+    """Per scene and in all: runs, right, refused, wrong accepted, other failures, and the
+    errors of the right ones (max)."""
+    out = []
+    for scene in sorted({r["scene"] for r in rows}) + ["all"]:
+        rs = [r for r in rows if scene in ("all", r["scene"])]
+        right = [r for r in rs if r["outcome"] == "right"]
+        count = {o: sum(r["outcome"] == o for r in rs) for o in ("refused", "wrong", "failed")}
+        worst = (
+            f"{max(r['rotation_deg'] for r in right):.3f}° / "
+            f"{100 * max(r['scale_rel'] for r in right):.3f} % / "
+            f"{1000 * max(r['translation_m'] for r in right):.1f} mm"
+            if right
+            else "–"
+        )
+        out.append(
+            [
+                scene,
+                str(len(rs)),
+                f"{len(right)} ({100 * len(right) / max(len(rs), 1):.0f} %)",
+                str(count["refused"]),
+                str(count["wrong"]),
+                str(count["failed"]),
+                worst,
+            ]
+        )
+    header = ["scene", "runs", "right", "refused", "wrong accepted", "other failures"]
+    header.append("largest error of the right ones (rotation / scale / translation)")
+    limits = ", ".join(f"{k} ≤ {v:g}" for k, v in RIGHT.items())
+    return (f"Registration against the truth (right: {limits})", header, out)
+
+
+def size_summary(agg: list[dict[str, Any]]) -> tuple[str, list[str], list[list[str]]]:
+    """Mean and largest absolute size error per scene and in all, beside the seed's Table 2."""
+    rows = []
+    every: list[float] = []
+    for g in agg:
+        errs = [
+            abs(v["mean"])
+            for k, v in g["stats"].items()
+            if k.endswith("_pct_diff") and not k.startswith("metrics.")
+        ]
+        if errs:
+            every += errs
+            rows.append([g["scene"], f"{np.mean(errs):.2f}", f"{max(errs):.2f}", str(len(errs))])
+    if every:
+        rows.append(["all (fusion)", f"{np.mean(every):.2f}", f"{max(every):.2f}", str(len(every))])
+    seed = SEED_TABLE2_PCT
+    rows.append(
+        [
+            "seed study, Table 2 (" + ", ".join(f"{v:.2f}" for v in seed) + ")",
+            f"{np.mean(seed):.2f}",
+            f"{max(seed):.2f}",
+            str(len(seed)),
+        ]
+    )
+    header = ["scene", "mean |size error| (%)", "largest |size error| (%)", "sizes"]
+    return ("Object sizes on the fused cloud: absolute errors, beside the seed's", header, rows)
 
 
 def to_markdown(title: str, tabs: list[tuple[str, list[str], list[list[str]]]]) -> str:
@@ -183,8 +283,8 @@ def main() -> int:
         for k, s in g["stats"].items():
             w.writerow([g["scene"], g["variant"], k, s["mean"], s["std"], s["n"]])
     write_text_atomic(out / "aggregate.csv", buf.getvalue())
-    title = f"Experiment {out.name}: {len(rows)} runs"
-    tabs = tables(agg)
+    title = f"Experiment {out.name}: {len(rows)} complete runs"
+    tabs = [registration_table(registration_outcomes(out)), size_summary(agg), *tables(agg)]
     write_text_atomic(out / "aggregate.md", to_markdown(title, tabs))
     write_text_atomic(out / "aggregate.html", to_html(title, tabs, agg))
     print(to_markdown(title, tabs))

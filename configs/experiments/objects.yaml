@@ -1,9 +1,10 @@
-# Several object types (benches of different lengths, a statue-like shape, a crate, a large
-# 6 m object in a longer hall) × two analysis variants × 3 repetitions (seeds 100, 101, 102).
+# Several object types (benches of different lengths, a statue-like shape, a large 6 m object
+# in a longer hall) × 3 repetitions (seeds 100, 101, 102), each the whole chain from its photos
+# (chain.yaml): the registration found with no hint, the objects measured on the fused cloud.
 #   .venv/bin/python scripts/run_experiments.py configs/experiments/objects.yaml
 #   .venv/bin/python scripts/aggregate_report.py configs/experiments/objects.yaml
 name: objects
-base: base.yaml
+base: chain.yaml
 out: runs/experiments/objects
 repetitions: 3
 seed: 100
@@ -28,5 +29,3 @@ scenes:
     stages.scene.scene.target_object: plinth
 variants:
   default: {}
-  small_cells:
-    stages.align.cell_voxels: 16
