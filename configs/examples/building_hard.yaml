@@ -2,7 +2,9 @@
 # photos of one statue in one room. With seed 19 the scan has 5 240 360 points, of which the
 # statue's are 4 039 (0.077 %); generating it took 93 s and 111 s in two runs on 2 shared
 # cores (photos 80-94 s, LiDAR 12-15 s). A registration that finds the statue with no hint
-# searches the whole building.
+# searches the whole building: the stages after `scene` are the demo's chain (photos → sfm →
+# dense → register onto the axis-aligned scan with no hint → metrics against the truth), and
+# registration.json's `coarse:upright_fpfh` step is the time spent finding the statue.
 #
 # Plan (building frame: origin at the floor's centre, x along the 30 m length, y along the
 # 16 m width; the LiDAR file has the building turned by yaw_deg):
@@ -108,3 +110,24 @@ stages:
         count: 24
       photo_cloud:
         crop_radius: 1.5         # the photogrammetry covers the statue and the floor around it
+  sfm:
+    type: sfm
+    inputs: {photos: scene.photos}
+    max_num_features: 4096
+    affine_shape: false
+  dense:
+    type: dense
+    inputs: {sfm_model: sfm.sfm_model}
+  align:
+    type: align_axes
+    inputs: {lidar: scene.lidar}
+  register:
+    type: register             # no hint: gravity from the cameras, the whole scan searched
+    inputs: {photo_cloud: dense.photo_cloud, lidar: align.lidar, cameras: dense.cameras}
+    coarse: {type: upright_fpfh}
+  metrics:
+    type: metrics              # the registration against the truth
+    max_points: 200000
+    object_sizes: false
+    inputs: {cloud: align.lidar, truth: scene.truth, registration: register.registration,
+             alignment: align.yaw, cameras: dense.cameras}
