@@ -3,15 +3,21 @@ photo frame's gravity alone; a tilted result and a place that is not in the scan
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from fusion.cli import main
+from fusion.clip.frames import map_camera
 from fusion.errors import ConfigError, RegistrationFailed
+from fusion.io import write_cloud
 from fusion.registration.classical.upright import fit_upright, upright_models
 from fusion.registration.config import RegistrationConfig
 from fusion.registration.run import register_clouds
 from fusion.synth.interiors import room
-from fusion.types import Sim3
+from fusion.types import CameraView, Cloud, Sim3
 
 def rotation_about(axis: list[float], deg: float) -> np.ndarray:
     from scipy.spatial.transform import Rotation
@@ -20,7 +26,7 @@ def rotation_about(axis: list[float], deg: float) -> np.ndarray:
     return Rotation.from_rotvec(np.radians(deg) * a / np.linalg.norm(a)).as_matrix()
 
 
-DENSITY = 120.0  # points per m²
+DENSITY = 80.0  # points per m²
 UPRIGHT = {"coarse": {"type": "upright_fpfh"}}
 
 
@@ -54,30 +60,6 @@ def test_two_point_models_recover_an_upright_similarity() -> None:
     assert np.allclose(fit_upright(p, q), T.matrix, atol=1e-9)
 
 
-def test_a_room_is_found_in_the_whole_scan_with_no_hint() -> None:
-    scan, rooms = _building(3)
-    T_photo_scan = _photo_frame(4)
-    photo = T_photo_scan.apply(rooms[1])  # the middle room, photographed
-    cfg = RegistrationConfig.model_validate({**UPRIGHT, "hints": {"source_up": _up(T_photo_scan)}})
-    out = register_clouds(photo, scan, cfg, seed=0)
-    T_true = T_photo_scan.inverse()
-    T = out.result.T_target_source
-    assert (T_true.inverse() @ T).rotation_angle_deg() < 0.5
-    assert T.scale / T_true.scale == pytest.approx(1.0, abs=0.005)
-    centre = rooms[1].mean(axis=0)
-    assert np.linalg.norm(T.apply(photo.mean(axis=0)[None])[0] - centre) < 0.03
-    assert out.result.diagnostics["tilt_deg"] < 1.0
-
-
-def test_a_place_that_is_not_in_the_scan_is_refused() -> None:
-    scan, _ = _building(3)
-    _, elsewhere = _building(11, rooms=1)
-    T_photo_scan = _photo_frame(5)
-    cfg = RegistrationConfig.model_validate({**UPRIGHT, "hints": {"source_up": _up(T_photo_scan)}})
-    with pytest.raises(RegistrationFailed, match="not found in the target"):
-        register_clouds(T_photo_scan.apply(elsewhere[0]), scan, cfg, seed=0)
-
-
 def test_a_wrong_up_direction_is_refused_not_tilted_into_place() -> None:
     scan, rooms = _building(3, rooms=1)
     T_photo_scan = _photo_frame(6)
@@ -92,3 +74,61 @@ def test_the_upright_search_needs_an_up_direction() -> None:
     cfg = RegistrationConfig.model_validate(UPRIGHT)
     with pytest.raises(ConfigError, match="source_up"):
         register_clouds(rooms[0], scan, cfg, seed=0)
+
+
+def _orbit_cameras(path: Path, centre: np.ndarray, T_photo_scan: Sim3) -> list[CameraView]:
+    """Eight upright cameras 2 m around ``centre`` at 1.5 m, looking at it, written as a
+    cameras.json in the photo frame; returns them in the scan frame."""
+    views = []
+    for k in range(8):
+        a = 2 * np.pi * k / 8
+        c = np.array([centre[0] + 2 * np.cos(a), centre[1] + 2 * np.sin(a), 1.5])
+        f = (centre - c) / np.linalg.norm(centre - c)
+        x = np.cross(f, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(f, x), f])  # rows: right, down, forward
+        K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+        views.append(CameraView(f"IMG_{k}.jpg", K, 640, 480, R, -R @ c))
+    photo = [map_camera(v, T_photo_scan) for v in views]
+    path.write_text(json.dumps({"images_dir": str(path.parent), "cameras": [v.to_dict() for v in photo]}))
+    return views
+
+
+def test_fusion_register_with_cameras_finds_the_room_and_writes_them_in_the_scan_frame(
+    tmp_path: Path,
+) -> None:
+    scan, rooms = _building(3)
+    T_photo_scan = _photo_frame(4)
+    write_cloud(tmp_path / "scan.ply", Cloud(xyz=scan))
+    write_cloud(tmp_path / "photo.ply", Cloud(xyz=T_photo_scan.apply(rooms[1])))
+    views = _orbit_cameras(tmp_path / "cameras.json", rooms[1].mean(axis=0), T_photo_scan)
+    args = ["-q", "register", str(tmp_path / "photo.ply"), str(tmp_path / "scan.ply")]
+    args += ["--cameras", str(tmp_path / "cameras.json"), "--coarse", "upright_fpfh"]
+    assert main([*args, "--out", str(tmp_path / "out")]) == 0
+    report = json.loads((tmp_path / "out" / "registration.json").read_text())
+    assert report["diagnostics"]["tilt_deg"] < 1.0  # levelled by the cameras' gravity
+    T, T_true = Sim3.from_dict(report["T_target_source"]), T_photo_scan.inverse()
+    assert (T_true.inverse() @ T).rotation_angle_deg() < 0.5
+    assert T.scale / T_true.scale == pytest.approx(1.0, abs=0.005)
+    centre = rooms[1].mean(axis=0)
+    assert np.linalg.norm(T.apply(T_photo_scan.apply(centre[None]))[0] - centre) < 0.03
+    cams = json.loads((tmp_path / "out" / "cameras.json").read_text())
+    assert cams["frame"] == "lidar"
+    placed = [CameraView.from_dict(c).centre_world for c in cams["cameras"]]
+    assert np.allclose(placed, [v.centre_world for v in views], atol=0.03)
+
+
+def test_fusion_register_refuses_photos_of_another_place_with_exit_4(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scan, _ = _building(3)
+    _, elsewhere = _building(12, rooms=1)
+    T_photo_scan = _photo_frame(6)
+    write_cloud(tmp_path / "scan.ply", Cloud(xyz=scan))
+    write_cloud(tmp_path / "photo.ply", Cloud(xyz=T_photo_scan.apply(elsewhere[0])))
+    _orbit_cameras(tmp_path / "cameras.json", elsewhere[0].mean(axis=0), T_photo_scan)
+    args = ["-q", "register", str(tmp_path / "photo.ply"), str(tmp_path / "scan.ply")]
+    args += ["--cameras", str(tmp_path / "cameras.json"), "--coarse", "upright_fpfh"]
+    assert main([*args, "--out", str(tmp_path / "out")]) == 4
+    assert "not found in the target" in capsys.readouterr().err
+    assert not (tmp_path / "out" / "registration.json").exists()

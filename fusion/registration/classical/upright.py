@@ -64,6 +64,10 @@ class UprightFpfhConfig(_FeatureConfig):
 
 _BATCH = 4000
 """Two-point samples drawn and scored at once."""
+_SCREEN_PAIRS = 600
+"""Correspondences every sample's model is first scored on (a random share)."""
+_SCREEN_KEEP = 40
+"""Models of a batch scored on every correspondence after the screening."""
 
 
 def _features(f: Any) -> F64:
@@ -120,6 +124,11 @@ class UprightFpfh(_FeatureRegistrator):
             if not keep.any():
                 continue
             yaw, scale, t = upright_models(p, q, i[keep], j[keep])
+            # Screen every model on a random share of the pairs, count the best few on all.
+            screen = rng.choice(len(p), min(len(p), _SCREEN_PAIRS), replace=False)
+            rough = self._count(p[screen], q[screen], yaw, scale, t, dist)
+            top = np.argsort(-rough)[:_SCREEN_KEEP]
+            yaw, scale, t = yaw[top], scale[top], t[top]
             counts = self._count(p, q, yaw, scale, t, dist)
             k = int(np.argmax(counts))
             if counts[k] > best_count:
