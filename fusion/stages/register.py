@@ -49,6 +49,7 @@ class RegisterStage(Stage):
     Config = RegisterConfig
     inputs: ClassVar[dict[str, bool]] = {"photo_cloud": True, "lidar": True, "cameras": False}
     outputs = ("registration", "registered", "residuals", "cameras")
+    optional_outputs = ("cameras",)
     summary = "register the photo cloud onto the LiDAR: scale search, coarse, fine, checks"
 
     def run(self, ctx: StageContext) -> StageResult:
