@@ -11,8 +11,8 @@ stages:
     type: synth
     scene:
       building: {yaw_deg: 23.0}
-      lidar: {format: laz, angular_resolution_deg: 0.25}
-      photos: {count: 24}
+      lidar: {format: laz, angular_resolution_deg: 0.3}
+      photos: {count: 24, width: 640, height: 480}   # the demo's 24 photos, at 640 × 480
       photo_cloud: {points: 20000}
   sfm:
     type: sfm
