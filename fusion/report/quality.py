@@ -121,6 +121,17 @@ def _dense(s: StageView, run: RunView, th: QualityThresholds) -> list[Check]:
     if covered is not None:
         checks.append(judged(label, covered, th.dense_covered_share, fmt.share))
         return checks
+    registered = run.of_type("register")
+    reg = (registered[-1].json("registration") or {}) if registered else {}
+    cover = _num(reg.get("diagnostics") or {}, "coverage")
+    if cover is not None:
+        # The registration's coverage: the scan's surface inside the photographed extent that
+        # the dense cloud covers (a voxel count would compare a 1 cm LiDAR grid with a
+        # sparser photo cloud).
+        figure = f"{fmt.share(cover)} of the scan's points inside the photographed extent"
+        figure += " have photo points near them"
+        checks.append(judged(label, cover, th.dense_covered_share, fmt.share, figure))
+        return checks
     fused = run.of_type("fuse")
     per = _voxels(fused[-1]) if fused else None
     if per is None:
