@@ -75,6 +75,51 @@ def with_camera_gravity(cfg: Any, views: list[CameraView] | None, source: Any) -
     return cfg.model_copy(update={"hints": hints})
 
 
+def camera_scale_range(
+    cfg: Any, views: list[CameraView] | None, photo_xyz: Any, source: Any
+) -> Any:
+    """``cfg`` with ``hints.source_scale_range`` from the cameras' height above the photo
+    cloud's floor, when there are cameras, an up direction, ``camera_height_m`` and no scale
+    hint: photos are taken by hand (or from a tripod) at a height in ``camera_height_m`` above
+    the floor, so the scale is that height over the cameras' median height above the floor in
+    photo units (the floor: the 1st percentile of the levelled cloud's heights, when every
+    camera is above it). Unchanged otherwise."""
+    import numpy as np
+
+    from fusion.sfm.gravity import rotation_onto
+
+    hints = cfg.hints
+    if (
+        views is None
+        or cfg.camera_height_m is None
+        or hints.source_up is None
+        or hints.source_scale_range is not None
+        or hints.initial_transform is not None
+        or hints.source_points is not None
+        or hints.known_distance is not None
+    ):
+        return cfg
+    R = rotation_onto(np.asarray(hints.source_up, dtype=np.float64), np.array([0.0, 0.0, 1.0]))
+    z = np.asarray(photo_xyz, dtype=np.float64) @ R[2]
+    floor = float(np.percentile(z, 1.0))
+    heights = np.array([v.centre_world @ R[2] for v in views]) - floor
+    if not np.all(heights > 0):
+        log.warning("%s: not every camera is above the photo cloud's floor: no scale range", source)
+        return cfg
+    h = float(np.median(heights))
+    lo, hi = cfg.camera_height_m
+    log.info(
+        "cameras %.3g photo units above the floor: scale between %.4g and %.4g (%.1f–%.1f m)",
+        h,
+        lo / h,
+        hi / h,
+        lo,
+        hi,
+    )
+    new = hints.model_copy(update={"source_scale_range": (lo / h, hi / h)})
+    return cfg.model_copy(update={"hints": new})
+
+
 def write_registered_cameras(
     source: str | Path, views: list[CameraView], T_lidar_photo: Sim3, path: Path
 ) -> Path:

@@ -216,6 +216,11 @@ def rival_starts(
         # upside down, its floor on the ceiling
         walls = flips(moved, T_best, angles, structure_axes(pt, 3.0 * resolution))
         starts += turned + [settled(ps, pt, T, cfg, resolution) for T in turned + walls]
+    if cfg.hints.source_up is not None:
+        # The source is levelled by its cameras' gravity: only starts that keep it upright
+        # are alignments it may have (a room on its side or upside down is not a rival).
+        most = np.radians(cfg.checks.max_tilt_deg)
+        starts = [T for T in starts if T.R[2, 2] / T.scale >= np.cos(most)]
     return starts
 
 

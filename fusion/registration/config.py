@@ -94,6 +94,18 @@ class HintsConfig(StrictModel):
     yaw, scale and position, and a result that tilts the levelled source by more than
     `checks.max_tilt_deg` is refused. The target must be z-up (a scan after align_axes)."""
 
+    source_scale_range: tuple[float, float] | None = None
+    """(lo, hi) target units per source unit the scale lies in, when known (the register stage
+    sets it from the cameras' height above the photo cloud's floor); without an initial
+    transform the coarse step searches this range instead of one from the clouds' extents."""
+
+    @field_validator("source_scale_range")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+        if v is not None and not 0 < v[0] <= v[1]:
+            raise ValueError("source_scale_range must be (lo, hi) with 0 < lo <= hi")
+        return v
+
     @field_validator("source_up")
     @classmethod
     def _unit_up(cls, v: Point3 | None) -> Point3 | None:

@@ -36,6 +36,9 @@ class Job:
         seed: seed of any random sampling.
         target_normals: (M, 3) unit normals of ``target`` when the caller has them.
         target_tree: a KD-tree of ``target`` when the caller has one (else built on demand).
+        scale_range: (lo, hi) target units per source unit the scale is known to lie in
+            (e.g. from the cameras' height above the floor); global registrators search it
+            instead of a range of their own.
     """
 
     source: F64
@@ -45,6 +48,7 @@ class Job:
     seed: int = 0
     target_normals: F64 | None = None
     target_tree: cKDTree | None = field(default=None, repr=False)
+    scale_range: tuple[float, float] | None = None
 
     @property
     def start(self) -> Sim3:

@@ -20,6 +20,7 @@ from fusion.registration.outputs import write_outputs
 from fusion.registration.reading import read_points
 from fusion.registration.run import register_clouds
 from fusion.registration.cameras import (
+    camera_scale_range,
     read_views,
     with_camera_gravity,
     write_registered_cameras,
@@ -36,6 +37,10 @@ class RegisterConfig(StageConfig, RegistrationConfig):
     camera_gravity: bool = True
     """With the `cameras` input and no `hints.source_up`: take the photo frame's up direction
     from the cameras (photos are held upright)."""
+    camera_height_m: tuple[float, float] | None = (0.4, 2.5)
+    """With the `cameras` input and gravity from them: the cameras stood this high above the
+    floor (m; handheld or on a tripod), which bounds the scale search (null: the scale range
+    comes from the clouds' extents alone)."""
     max_camera_roll_deg: float = Field(default=15.0, gt=0)
     """Camera gravity is not used (a warning says so) when the cameras' x axes scatter about
     the horizontal by more than this RMS angle (the photos were not held upright)."""
@@ -64,7 +69,9 @@ class RegisterStage(Stage):
         target = read_points(tgt_path, max_points=limit, seed=seed)
         cameras = ctx.inputs.get("cameras")
         views = None if cameras is None else read_views(cameras)
-        reg_cfg = with_camera_gravity(cfg, views, cameras)
+        reg_cfg = camera_scale_range(
+            with_camera_gravity(cfg, views, cameras), views, source.xyz, cameras
+        )
         outcome = register_clouds(
             source.xyz,
             target.xyz,

@@ -181,7 +181,11 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         c_s, c_t = np.median(src0, axis=0), np.median(job.target, axis=0)
         r_s, r_t = robust_radius(src0, c_s), robust_radius(job.target, c_t)
         search = _Search(src0, job.target, c_s, c_t, r_s, r_t, job.seed)
-        if job.T_init is None:
+        if job.T_init is None and job.scale_range is not None:
+            lo, hi = job.scale_range
+            scales = scale_hypotheses(math.sqrt(lo * hi), math.sqrt(lo / hi), math.sqrt(hi / lo), cfg.hypothesis_step)
+            likely = math.sqrt(lo * hi)
+        elif job.T_init is None:
             lo, hi = cfg.extent_ratio_range
             scales = scale_hypotheses(r_t / r_s, lo, hi, cfg.hypothesis_step)
             likely = cfg.likely_extent_ratio * r_t / r_s

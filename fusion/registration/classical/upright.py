@@ -49,6 +49,10 @@ class UprightFpfhConfig(_FeatureConfig):
     place may be a twentieth of the scan's radius (one room of a building)."""
     hypothesis_step: float = Field(default=1.5, gt=1)
     """Ratio between successive scale hypotheses (each sample solves its own scale)."""
+    max_scale_drift: float = Field(default=1.3, gt=1)
+    """A sample whose scale is more than this factor from its hypothesis's is dropped (a bit
+    over √`hypothesis_step`, so that neighbouring hypotheses just overlap): left free, the
+    consensus drifts to shrunk copies of the source, which put more points near the target."""
     accept_fitness: float | None = Field(default=None, gt=0, le=1)
     """Stop at the first hypothesis whose coarse fitness reaches this; null: try every
     hypothesis (a scan's floor fits any scale well, so early stops are unsafe here)."""
@@ -135,8 +139,9 @@ class UprightFpfh(_FeatureRegistrator):
                 best_count, best = int(counts[k]), (float(yaw[k]), float(scale[k]), t[k])
         if best is None:
             raise ValueError("no plausible sample")
-        inl = self._inliers(p, q, *best, dist)
-        return fit_upright(p[inl], q[inl]) if inl.sum() >= 3 else _matrix(*best)
+        # The best sample's own model: a least-squares refit over its inliers, wrong pairs
+        # among them, would shrink the scale (regression dilution); ICP refines it next.
+        return _matrix(*best)
 
     def _correspondences(self, xs: F64, xt: F64, fs: F64, ft: F64) -> tuple[F64, F64]:
         """Source and target points of the feature-space pairs: each source point with its
