@@ -312,8 +312,14 @@ def register_clouds(
     T, coarse = coarse_step(prep, cfg, seed)
     start_scale = T.scale
     focus_target(prep, T, cfg, seed, target_name)
+    T_coarse = T
     T, fine_steps = fine_chain(prep.ps, prep.pt, T, cfg, seed, first_points=cfg.fine_first_points)
     prep.steps.extend(fine_steps)
+    if abs(np.log(T.scale / start_scale)) > np.log(cfg.checks.max_fine_scale_change):
+        # The fine chain ran the scale away from a wrong start (a rectangular room half a turn
+        # off shrinks onto its own floor): challenge the coarse alignment instead, whose turns
+        # and runner-ups include the right one; the checks still judge whatever wins.
+        T = T_coarse
     challenged = challenge(prep, T, coarse, start_scale, cfg, seed)
     if challenged.T is not T:  # a rival won (scored on the challenge's target): refine it here
         focus_target(prep, challenged.T, cfg, seed, target_name)

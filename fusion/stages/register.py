@@ -38,9 +38,10 @@ class RegisterConfig(StageConfig, RegistrationConfig):
     """With the `cameras` input and no `hints.source_up`: take the photo frame's up direction
     from the cameras (photos are held upright)."""
     camera_height_m: tuple[float, float] | None = (0.4, 2.5)
-    """With the `cameras` input and gravity from them: the cameras stood this high above the
-    floor (m; handheld or on a tripod), which bounds the scale search (null: the scale range
-    comes from the clouds' extents alone)."""
+    """With the `cameras` input and gravity from them: the cameras were this high above the
+    floor (m; a phone or camera held by hand, crouching to overhead, or on a tripod), which
+    bounds the scale search; set it for drone or pole photos, null: the scale range comes from
+    the clouds' extents alone."""
     max_camera_roll_deg: float = Field(default=15.0, gt=0)
     """Camera gravity is not used (a warning says so) when the cameras' x axes scatter about
     the horizontal by more than this RMS angle (the photos were not held upright)."""
