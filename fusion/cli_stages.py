@@ -142,8 +142,13 @@ ARGUMENTS: dict[str, list[tuple[Any, ...]]] = {
         + [("--coarse", "a coarse registrator type or 'none'")]
         + [("--fine", "comma-separated fine chain, e.g. icp_point_to_point,gicp")]
         + [("--init", "text file with a 4x4 initial T_target_source")]
-        + [("--cameras", "the photos' cameras.json (photo frame): gravity from them; they are "
-            "written in the LiDAR frame")]
+        + [
+            (
+                "--cameras",
+                "the photos' cameras.json (photo frame): gravity from them; they are "
+                "written in the LiDAR frame",
+            )
+        ]
     ),
     "dense": (
         [("sfm_dir", "the sfm stage's folder (its model, cameras.json)"), OUT_DIR]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -90,9 +91,7 @@ def evaluate(
     if truth is not None and options.object_sizes and "object_id" in cloud.attributes:
         result["objects"] = _object_sizes(cloud.xyz, cloud.attributes["object_id"], truth)
     elif truth is not None and options.object_sizes:
-        result["objects"] = _objects_in_place(
-            truth, cloud_path, alignment, options.object_margin_m
-        )
+        result["objects"] = _objects_in_place(truth, cloud_path, alignment, options.object_margin_m)
     if truth is not None and registration is not None:
         result["registration"] = _registration_error(registration, truth, alignment, cameras)
     return result
@@ -124,6 +123,7 @@ def _object_crops(
     from fusion.io import read_cloud
     from fusion.io.las import iter_las_chunks
 
+    chunks: Iterator[np.ndarray]
     if cloud_path.suffix.lower() in (".las", ".laz"):
         chunks = (c.xyz for c in iter_las_chunks(cloud_path, chunk_points=1_000_000))
     else:

@@ -75,11 +75,16 @@ def photo_truth(cameras_json: str | Path, truth: SceneTruth) -> Sim3:
         per_photo = int(truth.data["spec"]["photos"].get("video_frames_per_photo", 1))
         frames = read_json_object(sidecar).get("frames", [])
         index.update({f["name"]: int(f["index"]) // per_photo for f in frames})
-    pairs = [(v.centre_world, true_views[index[v.name]].centre_world) for v in views
-             if v.name in index and index[v.name] < len(true_views)]
+    pairs = [
+        (v.centre_world, true_views[index[v.name]].centre_world)
+        for v in views
+        if v.name in index and index[v.name] < len(true_views)
+    ]
     if len(pairs) < 3:
         raise InputError(
-            p, f"{len(pairs)} cameras paired with the truth's", field="cameras",
+            p,
+            f"{len(pairs)} cameras paired with the truth's",
+            field="cameras",
             expected="at least 3 (by image name, or by video frame through the frames metadata)",
         )
     src, dst = (np.stack(x) for x in zip(*pairs, strict=True))

@@ -9,7 +9,6 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import numpy as np
-
 from pydantic import Field, SerializeAsAny, field_validator, model_validator
 
 from fusion.config import StrictModel

@@ -34,7 +34,7 @@ from fusion.registration.prepared import (
     step_record,
 )
 from fusion.registration.preprocess import check_points, subsample
-from fusion.registration.template import Job
+from fusion.registration.template import BaseRegistrator, Job
 from fusion.sfm.gravity import rotation_onto
 from fusion.types import F64, RegistrationResult, Sim3
 
@@ -178,9 +178,12 @@ def coarse_step(
             key="coarse.type",
         )
     reg = build_registrator(cfg.coarse)
-    job = Job(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)
-    job.scale_range = cfg.hints.source_scale_range
-    res = reg.run(job)
+    if isinstance(reg, BaseRegistrator):  # the scale range, when known, rides on the job
+        job = Job(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)
+        job.scale_range = cfg.hints.source_scale_range
+        res = reg.run(job)
+    else:
+        res = reg.register(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)
     prep.steps.append(step_record(f"coarse:{cfg.coarse.type}", res))
     return res.T_target_source, res
 

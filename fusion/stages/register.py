@@ -15,16 +15,16 @@ from pydantic import Field
 
 from fusion.config import StageConfig
 from fusion.pipeline import Stage, StageContext, StageResult, register_stage
-from fusion.registration.config import RegistrationConfig
-from fusion.registration.outputs import write_outputs
-from fusion.registration.reading import read_points
-from fusion.registration.run import register_clouds
 from fusion.registration.cameras import (
     camera_scale_range,
     read_views,
     with_camera_gravity,
     write_registered_cameras,
 )
+from fusion.registration.config import RegistrationConfig
+from fusion.registration.outputs import write_outputs
+from fusion.registration.reading import read_points
+from fusion.registration.run import register_clouds
 
 
 class RegisterConfig(StageConfig, RegistrationConfig):

@@ -19,6 +19,7 @@ from fusion.registration.run import register_clouds
 from fusion.synth.interiors import room
 from fusion.types import CameraView, Cloud, Sim3
 
+
 def rotation_about(axis: list[float], deg: float) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -90,7 +91,9 @@ def _orbit_cameras(path: Path, centre: np.ndarray, T_photo_scan: Sim3) -> list[C
         K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
         views.append(CameraView(f"IMG_{k}.jpg", K, 640, 480, R, -R @ c))
     photo = [map_camera(v, T_photo_scan) for v in views]
-    path.write_text(json.dumps({"images_dir": str(path.parent), "cameras": [v.to_dict() for v in photo]}))
+    path.write_text(
+        json.dumps({"images_dir": str(path.parent), "cameras": [v.to_dict() for v in photo]})
+    )
     return views
 
 

@@ -183,7 +183,9 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         search = _Search(src0, job.target, c_s, c_t, r_s, r_t, job.seed)
         if job.T_init is None and job.scale_range is not None:
             lo, hi = job.scale_range
-            scales = scale_hypotheses(math.sqrt(lo * hi), math.sqrt(lo / hi), math.sqrt(hi / lo), cfg.hypothesis_step)
+            scales = scale_hypotheses(
+                math.sqrt(lo * hi), math.sqrt(lo / hi), math.sqrt(hi / lo), cfg.hypothesis_step
+            )
             likely = math.sqrt(lo * hi)
         elif job.T_init is None:
             lo, hi = cfg.extent_ratio_range
