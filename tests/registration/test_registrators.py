@@ -10,9 +10,10 @@ from fusion.registration import build_registrator, known_names, registry
 
 # Fine registrators start from a perturbed truth; rigid ones keep the scale they are given.
 SCALE_FREE = {"icp_point_to_point", "cpd", "cpd_probreg"}
-# upright_fpfh samples yaw only; on this compact pair its trimmed-ICP refinement still reaches
-# the tilted truth, so it is held to the coarse tolerance like the others.
-COARSE = {"ransac_fpfh", "fgr_fpfh", "upright_fpfh"}
+COARSE = {"ransac_fpfh", "fgr_fpfh"}
+# upright_fpfh searches yaw only: it needs z-up clouds (tests/registration/test_upright.py), and
+# the golden pair is turned about a tilted axis.
+NEEDS_LEVELLED = {"upright_fpfh"}
 # Learned types (committed small models) run with their classical refinement: deepgmr from the
 # identity like a coarse step, rpmnet from the perturbed truth like a fine one; with ICP after
 # the network the fine tolerances apply.
@@ -56,7 +57,7 @@ def _start(name: str):  # type: ignore[no-untyped-def]
     return perturbed(T_TRUE, deg=4.0, scale=scale, shift=0.05)
 
 
-@pytest.mark.parametrize("name", sorted(registry()))
+@pytest.mark.parametrize("name", sorted(set(registry()) - NEEDS_LEVELLED))
 def test_golden_pair_without_noise(name: str, golden_exact) -> None:  # type: ignore[no-untyped-def]
     reg = build_registrator({"type": name, **OPTIONS.get(name, {})})
     res = reg.register(
@@ -75,7 +76,7 @@ def test_golden_pair_without_noise(name: str, golden_exact) -> None:  # type: ig
     assert res.runtime_s >= 0
 
 
-@pytest.mark.parametrize("name", sorted(registry()))
+@pytest.mark.parametrize("name", sorted(set(registry()) - NEEDS_LEVELLED))
 def test_golden_pair_with_noise(name: str, golden_noisy) -> None:  # type: ignore[no-untyped-def]
     reg = build_registrator({"type": name, **OPTIONS.get(name, {})})
     res = reg.register(
