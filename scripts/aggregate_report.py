@@ -133,8 +133,10 @@ def registration_outcomes(out: Any) -> list[dict[str, Any]]:
             row.update(err)
             ok = all(err[k] <= v for k, v in RIGHT.items())
             row["outcome"] = "right" if ok else "wrong"
+        elif data.get("status") == "complete":
+            continue  # a run without a registration (a LiDAR-only experiment)
         else:
-            row["outcome"] = "failed" if data.get("status") == "complete" else "unfinished"
+            row["outcome"] = "unfinished"
         rows.append(row)
     return rows
 
@@ -147,6 +149,7 @@ def registration_table(rows: list[dict[str, Any]]) -> tuple[str, list[str], list
         rs = [r for r in rows if scene in ("all", r["scene"])]
         right = [r for r in rs if r["outcome"] == "right"]
         count = {o: sum(r["outcome"] == o for r in rs) for o in ("refused", "wrong", "failed")}
+        count["failed"] += sum(r["outcome"] == "unfinished" for r in rs)
         worst = (
             f"{max(r['rotation_deg'] for r in right):.3f}° / "
             f"{100 * max(r['scale_rel'] for r in right):.3f} % / "
@@ -165,7 +168,7 @@ def registration_table(rows: list[dict[str, Any]]) -> tuple[str, list[str], list
                 worst,
             ]
         )
-    header = ["scene", "runs", "right", "refused", "wrong accepted", "other failures"]
+    header = ["scene", "runs", "right", "refused", "wrong accepted", "other failures or unfinished"]
     header.append("largest error of the right ones (rotation / scale / translation)")
     limits = ", ".join(f"{k} ≤ {v:g}" for k, v in RIGHT.items())
     return (f"Registration against the truth (right: {limits})", header, out)
@@ -284,7 +287,9 @@ def main() -> int:
             w.writerow([g["scene"], g["variant"], k, s["mean"], s["std"], s["n"]])
     write_text_atomic(out / "aggregate.csv", buf.getvalue())
     title = f"Experiment {out.name}: {len(rows)} complete runs"
-    tabs = [registration_table(registration_outcomes(out)), size_summary(agg), *tables(agg)]
+    outcomes = registration_outcomes(out)
+    tabs = [registration_table(outcomes)] if outcomes else []
+    tabs += [size_summary(agg), *tables(agg)]
     write_text_atomic(out / "aggregate.md", to_markdown(title, tabs))
     write_text_atomic(out / "aggregate.html", to_html(title, tabs, agg))
     print(to_markdown(title, tabs))
