@@ -159,10 +159,13 @@ def cloud_picture(
 ) -> bytes:
     """An oblique picture of (n, 3) points (orthographic, seen from ``azimuth_deg`` about z and
     ``elevation_deg`` above the horizon), each point a small square, the nearest point winning
-    each pixel, farther points slightly darker; coloured by rgb, else by height. PNG bytes."""
+    each pixel, farther points slightly darker; coloured by rgb, else by height; a room's
+    ceiling left out (:func:`below_ceiling`). PNG bytes."""
     from PIL import Image
 
     img = np.full((height_px, width_px, 3), 255, dtype=np.uint8)
+    keep = below_ceiling(xyz)
+    xyz, rgb = xyz[keep], None if rgb is None else rgb[keep]
     if len(xyz):
         a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
         c, s = np.cos(a), np.sin(a)
@@ -182,6 +185,25 @@ def cloud_picture(
     buf = io.BytesIO()
     Image.fromarray(img).save(buf, format="PNG", optimize=True)
     return buf.getvalue()
+
+
+def below_ceiling(xyz: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """(n,) mask of the points below a room's ceiling, so that a picture from above shows the
+    room's inside (a cutaway): all points when the top tenth of the height range holds no
+    dense, flat layer (an object on its floor keeps its head)."""
+    keep = np.ones(len(xyz), dtype=bool)
+    if len(xyz) < 100:
+        return keep
+    z = xyz[:, 2]
+    lo, hi = (float(v) for v in np.percentile(z, [0.5, 99.5]))
+    height = hi - lo
+    top = z >= hi - 0.1 * height
+    if height <= 0 or top.mean() < 0.08:
+        return keep
+    q10, q90 = np.percentile(z[top], [10.0, 90.0])
+    if q90 - q10 > 0.03 * height:  # not flat: the top of an object, not a ceiling
+        return keep
+    return np.asarray(z < q10 - 0.02 * height, dtype=bool)
 
 
 def _picture_colours(

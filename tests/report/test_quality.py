@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pydantic import ValidationError
 from report_runs import make_run
@@ -119,3 +120,19 @@ def test_frames_row_judges_the_frames_kept() -> None:
         return c[0].status, c[0].figure
 
     assert check(24) == ("pass", "24") and check(5) == ("warn", "5") and check(2)[0] == "fail"
+
+
+def test_the_picture_leaves_a_rooms_ceiling_out_but_keeps_an_objects_head() -> None:
+    from fusion.report.figures import below_ceiling
+
+    rng = np.random.default_rng(0)
+    floor = np.column_stack([rng.uniform(0, 6, 4000), rng.uniform(0, 4, 4000), np.zeros(4000)])
+    ceiling = floor + [0.0, 0.0, 3.0]
+    wall = np.column_stack([rng.uniform(0, 6, 2000), np.zeros(2000), rng.uniform(0, 3, 2000)])
+    room = np.concatenate([floor, ceiling, wall])
+    keep = below_ceiling(room)
+    assert not keep[4000:8000].any() and keep[:4000].all()
+    statue = np.column_stack(
+        [rng.normal(0, 0.2, 3000), rng.normal(0, 0.2, 3000), rng.uniform(0, 1.8, 3000)]
+    )
+    assert below_ceiling(np.concatenate([floor[:1000] * 0.3, statue])).all()
