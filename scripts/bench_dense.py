@@ -48,7 +48,6 @@ from _bench_common import REPO, print_table, run_measured, write_json
 
 from fusion.io import read_cloud
 from fusion.metrics.mvs import (
-    align_by_centres,
     in_box,
     nearest_distance,
     read_mesh,
@@ -57,8 +56,9 @@ from fusion.metrics.mvs import (
     surface_distance,
     visible_mask,
 )
+from fusion.metrics.registration_error import photo_truth
 from fusion.sfm.export import load_cameras
-from fusion.sfm.frames import frames_sidecar
+from fusion.synth import load_truth
 from fusion.types import CameraView, Sim3
 
 TAU_SHARES = (0.0025, 0.005, 0.01, 0.02)
@@ -120,15 +120,9 @@ def demo_sfm(run: Path) -> Path:
 
 
 def truth_transform(run: Path, sfm: Path) -> Sim3:
-    """T_truth_sfm from the SfM and true camera centres (frame k of the video is photo k // n)."""
-    truth = json.loads((run / "scene" / "truth.json").read_text())
-    true_views = [CameraView.from_dict(c) for c in truth["cameras"]]
-    frames = json.loads(frames_sidecar(run / "frames" / "photos").read_text())
-    per_photo = frames["frames_in_header"] // len(true_views)
-    index = {f["name"]: f["index"] // per_photo for f in frames["frames"]}
-    views = load_cameras(sfm / "cameras.json")
-    pairs = [(i, index[v.name]) for i, v in enumerate(views) if v.name in index]
-    return align_by_centres(views, true_views, pairs)
+    """T_truth_sfm from the SfM and true camera centres (the metrics' own pairing: frame k of
+    the video is photo k // frames per photo)."""
+    return photo_truth(sfm / "cameras.json", load_truth(run / "scene"), run / "frames" / "photos")
 
 
 class Truth:

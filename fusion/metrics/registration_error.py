@@ -47,14 +47,17 @@ def transform_error(
     return TransformError(angle, translation, abs(T_est.scale / T_true.scale - 1.0))
 
 
-def photo_truth(cameras_json: str | Path, truth: SceneTruth) -> Sim3:
+def photo_truth(
+    cameras_json: str | Path, truth: SceneTruth, frames_dir: str | Path | None = None
+) -> Sim3:
     """``T_lidar_local_photo`` of a photo frame made by fusion's own SfM: the similarity taking
     the SfM camera centres onto the true ones (Umeyama), the way the MVS benchmarks move an
     SfM result into the ground-truth frame.
 
     SfM cameras are paired with the true ones by image name, or, for frames picked from the
     scene's video, through the frames' metadata beside their folder (frame ``i`` of the video
-    shows photo ``i // video_frames_per_photo``).
+    shows photo ``i // video_frames_per_photo``); ``frames_dir``: that folder, when not the
+    cameras file's ``images_dir``.
 
     Raises:
         InputError: unreadable cameras, or fewer than 3 cameras paired with the truth.
@@ -70,7 +73,8 @@ def photo_truth(cameras_json: str | Path, truth: SceneTruth) -> Sim3:
     views = [CameraView.from_dict(c) for c in data.get("cameras", [])]
     true_views = truth.cameras
     index = {Path(str(c.name)).name: k for k, c in enumerate(true_views)}
-    sidecar = frames_sidecar(Path(str(data.get("images_dir", p.parent))))
+    folder = frames_dir if frames_dir is not None else str(data.get("images_dir", p.parent))
+    sidecar = frames_sidecar(Path(folder))
     if sidecar.is_file():
         per_photo = int(truth.data["spec"]["photos"].get("video_frames_per_photo", 1))
         frames = read_json_object(sidecar).get("frames", [])

@@ -414,7 +414,7 @@ def challenge(
             # The new winner has its own rivals (its slides by a bay, its turns): try them.
             starts = rival_starts(prep.ps, pt, out.T, None, cfg)
             fresh = restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
-            tries += kept_scale(fresh, cfg, T.scale)
+            tries += kept_scale(fresh, cfg, out.T.scale)
             best = max(tries, key=lambda x: x.fitness)
     others = sorted((t for t in tries if distinct(t.T, out.T, shift)), key=lambda x: -x.fitness)
     prep.steps.append({"step": f"restarts ({len(tries) - 1})", "time_s": time.perf_counter() - t0})

@@ -103,7 +103,7 @@ def level_rotation(hints: HintsConfig) -> F64:
     return rotation_onto(np.asarray(hints.source_up, dtype=np.float64), np.array([0.0, 0.0, 1.0]))
 
 
-def tilt_deg(prep: Prepared, T: Sim3) -> float:
+def tilt_deg(T: Sim3) -> float:
     """Angle in degrees by which ``T`` (centred frames) turns the levelled source's +z away
     from the target's +z."""
     z = T.R[:, 2]
@@ -274,7 +274,7 @@ def finish(
         "source_points_used": len(ps.xyz),
         "target_points_used": len(pt.xyz),
         **degeneracy_report(cov, cfg.checks.degeneracy),
-        "tilt_deg": None if cfg.hints.source_up is None else tilt_deg(prep, T),
+        "tilt_deg": None if cfg.hints.source_up is None else tilt_deg(T),
         "coverage": coverage(prep, T, cfg, resolution),
     }
     result = RegistrationResult(

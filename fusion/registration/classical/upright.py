@@ -198,12 +198,6 @@ class UprightFpfh(_FeatureRegistrator):
             out[a : a + block] = (d2 <= dist * dist).sum(axis=1)
         return out
 
-    @staticmethod
-    def _inliers(p: F64, q: F64, yaw: float, scale: float, t: F64, dist: float) -> np.ndarray:
-        T = _matrix(yaw, scale, t)
-        moved = p @ T[:3, :3].T + T[:3, 3]
-        return np.linalg.norm(moved - q, axis=1) <= dist
-
 
 def _matrix(yaw: float, scale: float, t: F64) -> F64:
     c, s = np.cos(yaw), np.sin(yaw)
