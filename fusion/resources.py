@@ -46,11 +46,18 @@ def tree_rss_bytes(proc: psutil.Process | None = None) -> int:
 class ResourceMonitor:
     """Samples the process tree's RSS every ``interval_s`` in a thread while in a ``with`` block.
 
+    A sample reads every process's ``smaps_rollup``, which takes milliseconds for a large
+    process, so the wait after a sample is also at least ``max_overhead_factor`` times the
+    sample's own duration: the monitor stays within about 1 / (1 + factor) of a core and does
+    not slow the work it measures (sampling a few large worker processes every 20 ms would
+    take most of a core).
+
     Attributes after exit: ``wall_s`` (seconds), ``peak_rss_bytes`` (max of the summed RSS of
     this process and its children), ``start_rss_bytes``.
     """
 
     interval_s: float = 0.02
+    max_overhead_factor: float = 19.0
     wall_s: float = 0.0
     peak_rss_bytes: int = 0
     start_rss_bytes: int = 0
@@ -60,8 +67,11 @@ class ResourceMonitor:
 
     def _sample(self) -> None:
         proc = psutil.Process()
-        while not self._stop.wait(self.interval_s):
+        wait = self.interval_s
+        while not self._stop.wait(wait):
+            t = time.perf_counter()
             self.peak_rss_bytes = max(self.peak_rss_bytes, tree_rss_bytes(proc))
+            wait = max(self.interval_s, self.max_overhead_factor * (time.perf_counter() - t))
 
     def __enter__(self) -> ResourceMonitor:
         self.start_rss_bytes = tree_rss_bytes()

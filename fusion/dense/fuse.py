@@ -52,35 +52,32 @@ class ConsistencyParams:
     max_normal_angle_deg: float = 30.0
 
 
-def _rows_times(A: np.ndarray, M: F64) -> F64:
-    """``A @ M`` for (N, 3) rows and a (3, 3) matrix, per column (numpy's matmul is slow for
-    this shape)."""
-    a = A.astype(np.float64, copy=False)
-    x, y, z = a[:, 0], a[:, 1], a[:, 2]
-    return np.stack([x * M[0, i] + y * M[1, i] + z * M[2, i] for i in range(3)], axis=1)
-
-
-def _dot_rows(A: F64, B: F64) -> F64:
-    """Row-wise dot products of two (N, 3) arrays."""
-    return A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1] + A[:, 2] * B[:, 2]
-
-
 def _backproject(view: FusionView, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> F64:
-    """(M, 3) world points of pixels (u, v) at depths d."""
-    K = view.K
-    x = (u - K[0, 2]) * (d / K[0, 0]) - view.t_cam_world[0]
-    y = (v - K[1, 2]) * (d / K[1, 1]) - view.t_cam_world[1]
-    z = d - view.t_cam_world[2]
-    R = view.R_cam_world
-    # x_world = R^T (x_cam - t), written out per column: numpy's (N, 3) @ (3, 3) is slow.
-    return np.stack([x * R[0, i] + y * R[1, i] + z * R[2, i] for i in range(3)], axis=1)
+    """(3, M) world points of pixels (u, v) at depths d (rows x, y, z: each contiguous)."""
+    K, t = view.K, view.t_cam_world
+    cam = np.empty((3, len(d)))
+    np.multiply(u - K[0, 2], d / K[0, 0], out=cam[0])
+    np.multiply(v - K[1, 2], d / K[1, 1], out=cam[1])
+    cam[2] = d
+    cam -= t[:, None]
+    return _rotate(view.R_cam_world.T, cam)  # x_world = R^T (x_cam - t)
+
+
+def _rotate(M: F64, X: F64) -> F64:
+    """``M @ X`` for a (3, 3) matrix and (3, M) rows, written out per row (numpy's matmul
+    is several times slower for this shape)."""
+    out = np.empty((3, X.shape[1]))
+    for i in range(3):
+        np.multiply(X[0], M[i, 0], out=out[i])
+        out[i] += M[i, 1] * X[1]
+        out[i] += M[i, 2] * X[2]
+    return out
 
 
 def _project(view: FusionView, X: F64) -> tuple[F64, F64, F64]:
-    """(u, v, z) of world points in ``view``."""
-    R, t = view.R_cam_world, view.t_cam_world
-    x, y, w = X[:, 0], X[:, 1], X[:, 2]
-    P = [x * R[i, 0] + y * R[i, 1] + w * R[i, 2] + t[i] for i in range(3)]
+    """(u, v, z) of (3, M) world points in ``view``."""
+    P = _rotate(view.R_cam_world, X)
+    P += view.t_cam_world[:, None]
     z = P[2]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / z
@@ -89,22 +86,42 @@ def _project(view: FusionView, X: F64) -> tuple[F64, F64, F64]:
     return u, v, z
 
 
+def _world_normals(view: FusionView, flat: np.ndarray) -> F64:
+    """(3, M) world normals of the view's pixels at flat indices ``flat``."""
+    n = np.take(view.normal.reshape(-1, 3), flat, axis=0).T.astype(np.float64)
+    return _rotate(view.R_cam_world.T, n)
+
+
 class _Accumulator:
-    """Sums over the views agreeing with a reference pixel's point."""
+    """Sums over the views agreeing with a reference pixel's point ((3, M) rows)."""
 
     def __init__(self, X: F64, rgb: np.ndarray, normal: F64, ncc: F64) -> None:
         self.xyz = X.copy()
-        self.rgb = rgb.astype(np.float64)
+        self.rgb = rgb.T.astype(np.float64)
         self.normal = normal.copy()
         self.ncc = ncc.copy()
-        self.count = np.zeros(len(X), np.int32)
+        self.count = np.zeros(X.shape[1], np.int32)
 
     def add(self, ok: np.ndarray, X: F64, rgb: np.ndarray, normal: F64, ncc: F64) -> None:
-        self.xyz[ok] += X
-        self.rgb[ok] += rgb
-        self.normal[ok] += normal
-        self.ncc[ok] += ncc
-        self.count[ok] += 1
+        """Add the (3, M) / (M,) values of every pixel, where ``ok``: multiplying by the mask
+        costs less than gathering and scattering the agreeing subset."""
+        w = ok.astype(np.float64)
+        self.xyz += X * w
+        self.rgb += rgb.T * w
+        self.normal += normal * w
+        self.ncc += ncc * w
+        self.count += ok
+
+
+@dataclass
+class _SourceCheck:
+    """A source view's verdict on the reference pixels: ``ok`` (M,) where it agrees, the
+    flat index of its pixel, and that pixel's (3, M) world point and normal."""
+
+    ok: np.ndarray
+    flat: np.ndarray
+    X: F64
+    normal: F64
 
 
 def _check_source(
@@ -116,9 +133,8 @@ def _check_source(
     X: F64,
     n_world: F64,
     params: ConsistencyParams,
-) -> tuple[np.ndarray, np.ndarray, F64]:
-    """(agrees (M,), flat source pixel index (M,), source world points (M, 3)) of the ref
-    pixels (u, v) with world points X."""
+) -> _SourceCheck:
+    """Which of the ref pixels (u, v) with (3, M) world points X the source agrees with."""
     us, vs, z = _project(src, X)
     h, w = src.depth.shape
     ok = (z > 0) & (us > -0.5) & (us < w - 0.5) & (vs > -0.5) & (vs < h - 0.5)
@@ -132,9 +148,10 @@ def _check_source(
     err2 = (ur - u) ** 2 + (vr - v) ** 2
     ok &= err2 <= params.max_reprojection_error_px**2
     ok &= np.abs(z - ds) <= params.max_relative_depth_error * ds
-    ns = _rows_times(np.take(src.normal.reshape(-1, 3), flat, axis=0), src.R_cam_world)
-    ok &= _dot_rows(ns, n_world) >= np.cos(np.radians(params.max_normal_angle_deg))
-    return ok, flat, Xs
+    ns = _world_normals(src, flat)
+    cos = ns[0] * n_world[0] + ns[1] * n_world[1] + ns[2] * n_world[2]
+    ok &= cos >= np.cos(np.radians(params.max_normal_angle_deg))
+    return _SourceCheck(ok, flat, Xs, ns)
 
 
 def fuse_depth_maps(
@@ -196,7 +213,8 @@ def _fuse_reference(
     u = ui.astype(np.float64)
     v = vi.astype(np.float64)
     X = _backproject(ref, u, v, ref.depth[vi, ui].astype(np.float64))
-    n_world = _rows_times(ref.normal[vi, ui], ref.R_cam_world)
+    flat_r = vi * ref.depth.shape[1] + ui
+    n_world = _world_normals(ref, flat_r)
     ncc = np.clip(1.0 - ref.cost[vi, ui].astype(np.float64), 0.0, 1.0)
     acc = _Accumulator(X, ref.rgb[vi, ui], n_world, ncc)
     hits = []
@@ -204,12 +222,10 @@ def _fuse_reference(
         src = views[s]
         used_s = used[s]
         assert src is not None and used_s is not None
-        ok, flat, Xs = _check_source(ref, src, used_s, u, v, X, n_world, params)
-        f = flat[ok]
-        ns = _rows_times(np.take(src.normal.reshape(-1, 3), f, axis=0), src.R_cam_world)
-        nccs = np.clip(1.0 - np.take(src.cost.ravel(), f).astype(np.float64), 0.0, 1.0)
-        acc.add(ok, Xs[ok], np.take(src.rgb.reshape(-1, 3), f, axis=0), ns, nccs)
-        hits.append((s, ok, flat))
+        c = _check_source(ref, src, used_s, u, v, X, n_world, params)
+        nccs = np.clip(1.0 - np.take(src.cost.ravel(), c.flat).astype(np.float64), 0.0, 1.0)
+        acc.add(c.ok, c.X, np.take(src.rgb.reshape(-1, 3), c.flat, axis=0), c.normal, nccs)
+        hits.append((s, c.ok, c.flat))
     keep = acc.count >= params.min_consistent_views
     for s, ok, flat in hits:
         used_s = used[s]
@@ -218,12 +234,12 @@ def _fuse_reference(
     if not keep.any():
         return None
     n = (acc.count[keep] + 1).astype(np.float64)
-    normals = acc.normal[keep]
+    normals = acc.normal[:, keep].T
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     conf = acc.ncc[keep] / n * (acc.count[keep] / len(sources))
     return {
-        "xyz": acc.xyz[keep] / n[:, None],
-        "rgb": np.clip(np.round(acc.rgb[keep] / n[:, None]), 0, 255).astype(np.uint8),
+        "xyz": acc.xyz[:, keep].T / n[:, None],
+        "rgb": np.clip(np.round(acc.rgb[:, keep].T / n[:, None]), 0, 255).astype(np.uint8),
         "normals": normals.astype(np.float32),
         "n_views": (acc.count[keep] + 1).astype(np.int32),
         "confidence": conf.astype(np.float32),

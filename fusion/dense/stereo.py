@@ -50,7 +50,10 @@ class StereoView:
 
     def __post_init__(self) -> None:
         self.grey = np.ascontiguousarray(self.grey, dtype=np.float32)
-        self.grey_valid = np.dstack([self.grey, np.ones_like(self.grey)])
+        # Warped with the image, bilinearly: 255 where every tap that carries weight lies
+        # inside the image (a uint8 mask warps several times faster than a second float
+        # channel of the image would).
+        self.coverage = np.full(self.grey.shape, 255, np.uint8)
 
     def scaled(self, level: int) -> StereoView:
         """The view ``2**level`` times smaller (image by area averaging, intrinsics to match)."""
@@ -105,27 +108,37 @@ class _NccRef:
 
     def __init__(self, grey: F32, window_px: int) -> None:
         self.ksize = (window_px, window_px)
+        self.kernel = np.ones(self.ksize, np.uint8)
         self.grey = grey
         self.mean = cv2.boxFilter(grey, -1, self.ksize)
         var = cv2.boxFilter(grey * grey, -1, self.ksize) - self.mean * self.mean
-        self.std = np.sqrt(np.maximum(var, 0.0)) + np.float32(_EPS)
+        self.inv_std = (1.0 / (np.sqrt(np.maximum(var, 0.0)) + np.float32(_EPS))).astype(np.float32)
 
-    def cost(self, warped: F32) -> F32:
-        """1 − NCC of each pixel's window with ``warped`` (H, W, 2): the warped source and
-        its coverage (1 inside the source image, 0 outside); windows not wholly inside cost 2.
+    def cost(self, warped: F32, inside: np.ndarray) -> F32:
+        """1 − NCC of each pixel's window with the warped source ``warped`` (H, W); windows
+        not wholly ``inside`` (H, W) uint8, non-zero where the warped pixel lies inside the
+        source image) cost 2.
 
-        A zero border and a coverage channel, not NaN: OpenCV's box filter keeps running sums,
-        so a NaN would spread along the whole row."""
+        Written with in-place operations on contiguous float32 arrays: this runs once per
+        hypothesis and source view, and temporaries would cost as much as the arithmetic."""
         k = self.ksize
-        means = cv2.boxFilter(warped, -1, k)
-        grey = np.ascontiguousarray(warped[..., 0])
-        mean = means[..., 0]
-        var = cv2.boxFilter(grey * grey, -1, k) - mean * mean
-        cov = cv2.boxFilter(grey * self.grey, -1, k) - mean * self.mean
-        ncc = cov / (self.std * (np.sqrt(np.maximum(var, 0.0)) + np.float32(_EPS)))
-        cost = 1.0 - ncc
-        cost[means[..., 1] < 0.999] = _INVALID
-        return cost.astype(np.float32, copy=False)
+        mean = cv2.boxFilter(warped, -1, k)
+        sq = cv2.boxFilter(cv2.multiply(warped, warped), -1, k)
+        cov = cv2.boxFilter(cv2.multiply(warped, self.grey), -1, k)
+        t = np.multiply(mean, mean)
+        np.subtract(sq, t, out=sq)  # the window's variance
+        np.maximum(sq, 0.0, out=sq)
+        np.sqrt(sq, out=sq)
+        np.add(sq, np.float32(_EPS), out=sq)
+        np.multiply(mean, self.mean, out=t)
+        np.subtract(cov, t, out=cov)
+        cov *= self.inv_std
+        np.divide(cov, sq, out=cov)  # NCC
+        np.subtract(np.float32(1.0), cov, out=cov)
+        # OpenCV's box filter keeps running sums, so samples outside the source are masked
+        # here rather than set to NaN (a NaN would spread along the whole row).
+        cov[cv2.erode(inside, self.kernel) == 0] = _INVALID
+        return cov
 
 
 class _BestK:
@@ -133,19 +146,22 @@ class _BestK:
 
     def __init__(self, shape: tuple[int, ...], k: int) -> None:
         self.slots = [np.full(shape, _INVALID, np.float32) for _ in range(k)]
+        self._spare = np.empty(shape, np.float32)
 
     def add(self, cost: F32) -> None:
+        """Merge ``cost`` into the sorted slots (``cost`` is overwritten)."""
         c = cost
         for i, s in enumerate(self.slots):
-            lo = np.minimum(s, c)
-            c = np.maximum(s, c)
-            self.slots[i] = lo
+            lo = np.minimum(s, c, out=self._spare)
+            np.maximum(s, c, out=c)
+            self.slots[i], self._spare = lo, s
 
     def mean(self) -> F32:
         out = self.slots[0].copy()
         for s in self.slots[1:]:
             out += s
-        return out / np.float32(len(self.slots))
+        out *= np.float32(1.0 / len(self.slots))
+        return out
 
 
 class _Argmin:
@@ -163,13 +179,12 @@ class _Argmin:
     def add(self, cost: F32) -> None:
         j = self._j
         if j > 0:
-            follows = self.index == j - 1
-            self.after[follows] = cost[follows]
+            np.copyto(self.after, cost, where=self.index == j - 1)
         better = cost < self.best
-        self.best[better] = cost[better]
-        self.index[better] = j
-        self.before[better] = np.inf if self._last is None else self._last[better]
-        self.after[better] = np.inf
+        np.copyto(self.best, cost, where=better)
+        np.copyto(self.index, j, where=better)
+        np.copyto(self.before, np.inf if self._last is None else self._last, where=better)
+        np.copyto(self.after, np.inf, where=better)
         self._last = cost
         self._j = j + 1
 
@@ -196,6 +211,15 @@ def _pixel_rays(view: StereoView) -> F64:
     return np.stack([Ki[i, 0] * u + Ki[i, 1] * v + Ki[i, 2] for i in range(3)], axis=-1)
 
 
+def _warp_plane(src: StereoView, H: F64, size: tuple[int, int]) -> tuple[F32, np.ndarray]:
+    """The source image and its coverage (255: wholly inside) warped into the reference by
+    the homography ``H`` (reference pixel → source pixel)."""
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    warped = cv2.warpPerspective(src.grey, H, size, flags=flags, borderValue=0.0)
+    cover = cv2.warpPerspective(src.coverage, H, size, flags=flags, borderValue=0)
+    return warped, (cover == 255).view(np.uint8)
+
+
 def sweep_family(
     ref: StereoView,
     sources: Sequence[StereoView],
@@ -218,15 +242,7 @@ def sweep_family(
         agg = _BestK(shape, k)
         for src in sources:
             H = _plane_homography(ref, src, n_ref, float(c))
-            warped = cv2.warpPerspective(
-                src.grey_valid,
-                H,
-                (w, h),
-                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=0.0,
-            )
-            agg.add(ncc.cost(warped))
+            agg.add(ncc.cost(*_warp_plane(src, H, (w, h))))
         wta.add(agg.mean())
     step = np.diff(offsets).mean() if len(offsets) > 1 else 0.0
     c_best = offsets[wta.index] + wta.offset() * step
@@ -241,41 +257,51 @@ def sweep_family(
 
 @dataclass
 class _DepthWarp:
-    """The source pixel of each reference pixel's point at depth d is
-    ``(A[0] d + b[0], A[1] d + b[1]) / (A[2] d + b[2])``: A (3, H, W), b (3,)."""
+    """The source pixel of each reference pixel's point at inverse depth ρ is
+    ``(A[0] + b[0] ρ, A[1] + b[1] ρ) / (A[2] + b[2] ρ)``: A (3, H, W) float32, b (3,).
+
+    Written in inverse depth, a hypothesis costs one multiply-add per coordinate. Pixels
+    without a depth have A = 0 and are given ρ = 1: they sample the epipole, as depth 0 did."""
 
     src: StereoView
     A: list[F32]
-    b: F64
+    b: list[float]
 
     @staticmethod
-    def of(ref: StereoView, src: StereoView, rays: F64) -> _DepthWarp:
+    def of(ref: StereoView, src: StereoView, valid: np.ndarray) -> _DepthWarp:
         R, t = relative_pose(ref, src)
-        M = src.K @ R
+        # A = K_src R K_ref⁻¹ (u, v, 1): affine in the pixel coordinates.
+        M = (src.K @ R @ np.linalg.inv(ref.K)).astype(np.float32)
+        h, w = ref.grey.shape
+        u = np.arange(w, dtype=np.float32)
+        v = np.arange(h, dtype=np.float32)
         A = [
-            (rays[..., 0] * M[i, 0] + rays[..., 1] * M[i, 1] + rays[..., 2] * M[i, 2]).astype(
-                np.float32
-            )
+            np.add.outer(np.float32(M[i, 1]) * v + np.float32(M[i, 2]), M[i, 0] * u)
             for i in range(3)
         ]
-        return _DepthWarp(src, A, src.K @ t)
+        if not valid.all():
+            for a in A:
+                a[~valid] = 0.0
+        return _DepthWarp(src, A, [float(x) for x in src.K @ t])
 
-    def warp(self, depth: F32) -> F32:
-        """Source intensities and coverage (H, W, 2) at each reference pixel's point."""
-        A, b = self.A, self.b.astype(np.float32)
-        z = A[2] * depth + b[2]
-        front = z > 1e-9
-        inv = np.where(front, 1.0 / np.where(front, z, 1.0), 0.0).astype(np.float32)
-        mx = np.where(front, (A[0] * depth + b[0]) * inv, -1e4).astype(np.float32)
-        my = np.where(front, (A[1] * depth + b[1]) * inv, -1e4).astype(np.float32)
-        return cv2.remap(
-            self.src.grey_valid,
-            mx,
-            my,
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0.0,
+    def warp(self, rho: F32) -> tuple[F32, np.ndarray]:
+        """Source intensities (H, W) at each reference pixel's point at inverse depth ``rho``,
+        and where that point is in front of the source and inside its image (uint8 0/1)."""
+        A, b = self.A, self.b
+        den = cv2.scaleAdd(rho, b[2], A[2])  # the point's depth in the source, times ρ
+        front = den > 0
+        np.maximum(den, np.float32(1e-12), out=den)
+        inv = np.reciprocal(den, out=den)
+        mx = cv2.scaleAdd(rho, b[0], A[0])
+        mx *= inv
+        my = cv2.scaleAdd(rho, b[1], A[1])
+        my *= inv
+        h, w = self.src.grey.shape
+        front &= (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
+        warped = cv2.remap(
+            self.src.grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
+        return warped, front.view(np.uint8)
 
 
 def refine_depth(
@@ -288,20 +314,19 @@ def refine_depth(
     """Search ``±refine_steps`` offsets of ``step_inv`` in inverse depth around ``depth``
     (pixels with depth 0 stay 0); returns the refined (depth, cost)."""
     ncc = _NccRef(ref.grey, params.window_px)
-    rays = _pixel_rays(ref)
-    warps = [_DepthWarp.of(ref, src, rays) for src in sources]
     valid = depth > 0
-    inv0 = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 0.0).astype(np.float32)
+    warps = [_DepthWarp.of(ref, src, valid) for src in sources]
+    inv0 = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 1.0).astype(np.float32)
+    step = np.where(valid, np.float32(step_inv), 0.0).astype(np.float32)
     shape = depth.shape
     wta = _Argmin(shape)
     k = min(params.best_k, len(sources))
     n = params.refine_steps
     for j in range(-n, n + 1):
-        inv = np.maximum(inv0 + np.float32(j * step_inv), np.float32(1e-9))
-        hyp = np.where(valid, 1.0 / inv, 0.0).astype(np.float32)
+        rho = np.maximum(cv2.scaleAdd(step, float(j), inv0), np.float32(1e-9))
         agg = _BestK(shape, k)
         for wp in warps:
-            agg.add(ncc.cost(wp.warp(hyp)))
+            agg.add(ncc.cost(*wp.warp(rho)))
         wta.add(agg.mean())
     inv = inv0 + ((wta.index - n) + wta.offset()) * np.float32(step_inv)
     ok = valid & (inv > 0)
