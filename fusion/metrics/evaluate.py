@@ -14,7 +14,7 @@ from fusion.metrics.c2c import cloud_to_cloud
 from fusion.metrics.covariance import feature_stats
 from fusion.metrics.knn import knn_stats
 from fusion.metrics.sample import read_subsample
-from fusion.metrics.sizes import oriented_box, size_errors, standing_object
+from fusion.metrics.sizes import size_errors, standing_object
 
 
 @dataclass(frozen=True)
@@ -46,12 +46,12 @@ def evaluate(
     cameras: Path | None = None,
 ) -> dict[str, Any]:
     """kNN statistics and eigenvalue features of a cloud; with a reference, cloud-to-cloud
-    figures; with a synthetic scene's truth: object sizes (per ``object_id`` when the cloud
-    has that attribute, else the cloud is taken as the clipped target object standing on the
-    floor) and, given a ``registration.json``, its errors against the true T_lidar_photo
-    (``alignment``: the axis alignment's ``yaw.json`` when the registration's target was the
-    axis-aligned LiDAR; ``cameras``: the photo frame's cameras.json when the registration's
-    source came from fusion's own SfM, whose frame the truth then places by camera centres).
+    figures; with a synthetic scene's truth: object sizes (each object measured where it
+    stands in the cloud; an ``object_id`` attribute, being truth, is not used) and, given a
+    ``registration.json``, its errors against the true T_lidar_photo (``alignment``: the
+    axis alignment's ``yaw.json`` when the registration's target was the axis-aligned LiDAR;
+    ``cameras``: the photo frame's cameras.json when the registration's source came from
+    fusion's own SfM, whose frame the truth then places by camera centres).
 
     Raises:
         InputError: unreadable inputs, or too few points.
@@ -63,7 +63,6 @@ def evaluate(
         cloud_path,
         FEATURE_SAMPLE if every_point else options.max_points,
         seed=options.seed,
-        keep_attributes=("object_id",),
     )
     if len(cloud) <= options.k:
         raise InputError(
@@ -88,9 +87,7 @@ def evaluate(
     result["features"] = feature_stats(cloud.xyz, options.feature_k).to_dict()
     if reference is not None:
         result["c2c"] = _c2c(cloud.xyz, reference, options)
-    if truth is not None and options.object_sizes and "object_id" in cloud.attributes:
-        result["objects"] = _object_sizes(cloud.xyz, cloud.attributes["object_id"], truth)
-    elif truth is not None and options.object_sizes:
+    if truth is not None and options.object_sizes:
         result["objects"] = _objects_in_place(truth, cloud_path, alignment, options.object_margin_m)
     if truth is not None and registration is not None:
         result["registration"] = _registration_error(registration, truth, alignment, cameras)
@@ -146,10 +143,10 @@ def _objects_in_place(
     truth_path: Path, cloud_path: Path, alignment: Path | None, margin_m: float
 ) -> list[dict[str, Any]]:
     """Each of the truth's objects measured on the cloud where it stands: every point within
-    ``margin_m`` of its true box, then the standing object segmented from them (floor removed,
-    largest connected group) and its box measured. The truth only says where to look; the
-    extents come from the points. Objects with too few points there (outside a clipped cloud)
-    are left out."""
+    ``margin_m`` of its true box, then the standing object segmented from them and each of its
+    sides located (:func:`~fusion.metrics.sizes.standing_object`). The truth only says where to
+    look; the extents come from the points. Objects with too few points there (outside a
+    clipped cloud) are left out."""
     from fusion.synth import load_truth
 
     truth = load_truth(truth_path)
@@ -173,6 +170,7 @@ def _objects_in_place(
                 "floor_z": seg.floor_z,
                 "extents": seg.box.extents.tolist(),
                 "yaw_deg": seg.box.yaw_deg,
+                "sides": dict(zip(("length+", "length-", "width+", "width-", "top"), seg.sides)),
                 "sizes": size_errors(seg.box.extents, true),
             }
         )
@@ -247,27 +245,3 @@ def _c2c(xyz: np.ndarray, reference: Path, options: MetricsOptions) -> dict[str,
     if tau is None:
         tau = 5.0 * knn_stats(ref.xyz, 1).percentiles[50]
     return cloud_to_cloud(xyz, ref.xyz, tau).to_dict()
-
-
-def _object_sizes(xyz: np.ndarray, ids: np.ndarray, truth_path: Path) -> list[dict[str, Any]]:
-    from fusion.synth import load_truth
-
-    truth = load_truth(truth_path)
-    rows = []
-    for obj in truth.data["objects"]:
-        mask = ids == obj["id"]
-        if mask.sum() < 3:
-            continue
-        box = oriented_box(xyz[mask], trim=0.001)
-        true = [obj["size"]["length"], obj["size"]["width"], obj["size"]["height"]]
-        rows.append(
-            {
-                "name": obj["name"],
-                "id": obj["id"],
-                "points": int(mask.sum()),
-                "extents": box.extents.tolist(),
-                "yaw_deg": box.yaw_deg,
-                "sizes": size_errors(box.extents, true),
-            }
-        )
-    return rows

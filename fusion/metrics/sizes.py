@@ -88,32 +88,197 @@ class StandingObject:
         mask: (N,) the object's points.
         floor_z: height of the floor plane, cloud units.
         box: its gravity-aligned box; the height runs from the floor to the object's top.
+        sides: how each outer side was located, in the order +length, −length, +width, −width,
+            top: ``"face"`` (a flat face seen by the points, its median), ``"cap"`` (a rounded
+            side, e.g. a head's top: its fitted apex) or ``"edge"`` (no face seen there: the
+            outermost surface points, e.g. a seat's edge).
     """
 
     mask: NDArray[np.bool_]
     floor_z: float
     box: OrientedBox
+    sides: tuple[str, ...] = ()
 
 
-def floor_height(z: ArrayLike, *, bin_m: float = 0.01) -> float:
-    """Height of the floor in a clipped cloud: the densest horizontal slab among the lower
-    half of the points, refined to the median height of the points within one bin of it."""
+@dataclass(frozen=True)
+class FaceFit:
+    """How an object's outer sides are located (lengths in metres).
+
+    Attributes:
+        k: neighbours of each point's local plane (its normal and its offset from it).
+        max_offset: a point farther from its neighbours' plane than this share of its k-th
+            neighbour distance is a stray (floating photo points); smooth surfaces, flat or
+            curved, sparse or dense, stay well below it.
+        window_m: depth of the outer slab searched for the edge (deeper than strays float).
+        bin_m: bin of the depth histograms.
+        edge_share: the edge is in the outermost bin of the slab holding at least this share of
+            a typical bin's (the 75th percentile) points (isolated strays and small attached
+            blobs hold fewer) ...
+        min_edge_points: ... and at least this many.
+        nth: ... at its nth outermost point (one noisy point does not set it).
+        face_depth_m: how far inside the edge a face, or a rounded cap, is looked for.
+        cap_rms_m: a cap's points lie within this (rms) of their fitted quadratic surface.
+        normal_cos: a face point's normal is within acos(normal_cos) of the axis.
+        face_share: a face is the outermost bin of face points holding at least this share of
+            the fullest such bin (so a few strays with aligned normals are not a face).
+        min_face_points: fewer face points than this: no face.
+        flat_m: a face's points (10th to 90th percentile of their depth) lie within this; a
+            rounded top (its points' normals also near the axis) is deeper and is an edge.
+    """
+
+    k: int = 16
+    max_offset: float = 0.2
+    window_m: float = 0.1
+    bin_m: float = 0.005
+    edge_share: float = 0.1
+    min_edge_points: int = 2
+    nth: int = 3
+    face_depth_m: float = 0.03
+    cap_rms_m: float = 0.004
+    normal_cos: float = 0.9
+    face_share: float = 0.2
+    min_face_points: int = 10
+    flat_m: float = 0.008
+
+
+def local_planes(xyz: ArrayLike, k: int = 16) -> tuple[F64, F64]:
+    """Each point's local plane from its ``k`` nearest neighbours (itself included).
+
+    Returns:
+        normals: (N, 3) unit normals (sign arbitrary).
+        offset: (N,) the point's distance from the plane through its neighbours' centroid,
+            divided by its k-th neighbour distance (0 on a smooth surface, large for a point
+            floating off one).
+    """
+    from scipy.spatial import cKDTree
+
+    p = np.asarray(xyz, dtype=np.float64)
+    k = min(k, len(p))
+    dist, nn = cKDTree(p).query(p, k)
+    nb = p[nn]
+    mu = nb.mean(axis=1)
+    d = nb - mu[:, None]
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", d, d))
+    normals = vecs[:, :, 0]
+    off = np.abs(np.einsum("ni,ni->n", p - mu, normals))
+    return normals, off / np.maximum(dist[:, -1], 1e-12)
+
+
+def floor_height(
+    z: ArrayLike, *, bin_m: float = 0.01, min_share: float = 0.02, min_points: int = 20
+) -> float:
+    """Height of the support plane under an object, from the heights ``z`` of the horizontal
+    surface points of a clipped cloud (floor, object tops): the lowest ``bin_m`` layer that
+    holds at least ``min_share`` of them (and ``min_points``), refined to the median height of
+    the points within one bin of it. Unlike the densest layer, this is the floor even where a
+    large flat top holds more points than the visible floor around it.
+
+    Raises:
+        ValueError: no layer holds enough points.
+    """
     zz = np.asarray(z, dtype=np.float64)
-    low = zz[zz <= np.median(zz)]
-    edges = np.arange(low.min(), low.max() + 2 * bin_m, bin_m)
-    counts, edges = np.histogram(low, bins=edges)
-    peak = 0.5 * (edges[int(np.argmax(counts))] + edges[int(np.argmax(counts)) + 1])
-    near = zz[np.abs(zz - peak) <= bin_m]
-    return float(np.median(near))
+    if len(zz) == 0:
+        raise ValueError("no horizontal surface points: no floor")
+    counts, edges = np.histogram(zz, bins=np.arange(zz.min(), zz.max() + 2 * bin_m, bin_m))
+    full = np.flatnonzero(counts >= max(min_points, min_share * len(zz)))
+    if len(full) == 0:
+        raise ValueError(f"no horizontal layer holds {min_points} points: no floor")
+    peak = 0.5 * (edges[full[0]] + edges[full[0] + 1])
+    return float(np.median(zz[np.abs(zz - peak) <= bin_m]))
 
 
-def face_extent(values: ArrayLike, band: float = 0.02) -> tuple[float, float]:
-    """Where the two outer faces of points along one axis lie: the median of the outermost
-    ``band`` share of the points at each end. Unlike a min/max or a percentile, noise across a
-    flat face (a scan's range noise, photogrammetry's scatter) does not widen it."""
-    v = np.asarray(values, dtype=np.float64)
-    lo_q, hi_q = np.percentile(v, [100 * band, 100 * (1 - band)])
-    return float(np.median(v[v <= lo_q])), float(np.median(v[v >= hi_q]))
+def _outer_bin(
+    x: F64, lo: float, hi: float, bin_m: float, threshold: float
+) -> tuple[float, float] | None:
+    """The outermost bin of ``x`` in [lo, hi) holding at least ``threshold`` points."""
+    counts, edges = np.histogram(x, bins=np.arange(lo, hi + bin_m, bin_m))
+    full = np.flatnonzero(counts >= max(threshold, 1.0))
+    return None if len(full) == 0 else (float(edges[full[-1]]), float(edges[full[-1] + 1]))
+
+
+def _cap_apex(lateral: F64, x: F64, max_rms_m: float) -> float | None:
+    """The outermost point of a rounded cap: the maximum of the quadratic surface
+    x = f(lateral) fitted to the cap's points ((M, 2) lateral coordinates, (M,) depths), or
+    None where the points are no smooth cap (a poor fit, not convex outwards, or the apex off
+    the points' extent), e.g. the band of a flat surface running up to an unseen face."""
+    if len(x) < 12:
+        return None
+    c0 = lateral.mean(axis=0)
+    a, b = (lateral - c0).T
+    design = np.column_stack([np.ones_like(a), a, b, a * a, a * b, b * b])
+    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    if np.sqrt(np.mean((design @ coef - x) ** 2)) > max_rms_m:
+        return None
+    hessian = np.array([[2 * coef[3], coef[4]], [coef[4], 2 * coef[5]]])
+    if np.linalg.eigvalsh(hessian).max() >= 0:
+        return None
+    grad = coef[1:3]
+    at = np.linalg.solve(hessian, -grad)
+    if np.any(at + c0 < lateral.min(axis=0)) or np.any(at + c0 > lateral.max(axis=0)):
+        return None
+    return float(coef[0] + grad @ at + 0.5 * at @ hessian @ at)
+
+
+def outer_side(
+    x: ArrayLike, along: ArrayLike, lateral: ArrayLike, fit: FaceFit | None = None
+) -> tuple[float, str]:
+    """Where an object's outer side lies along one axis, from its surface points.
+
+    First the edge: the outermost bin of the outer slab holding a share of a typical bin's
+    points (isolated strays and small attached blobs hold fewer), at its nth outermost point.
+    Near that edge, a face: the outermost flat cluster of points whose normals run along the
+    axis; its median is the side. Without one, a rounded side (a head's top) is the apex of
+    the quadratic cap fitted to its outer points (the scan's rows seldom hit the very apex),
+    and any other side (a face unseen) the edge itself.
+
+    Args:
+        x: (N,) the points' coordinates along the axis, positive outwards (strays removed).
+        along: (N,) |normal · axis| of each point.
+        lateral: (N, 2) their coordinates across the axis.
+        fit: the parameters (defaults: :class:`FaceFit`).
+
+    Returns:
+        The side's coordinate and how it was found: ``"face"``, ``"cap"`` or ``"edge"``.
+    """
+    f = fit or FaceFit()
+    xs = np.asarray(x, dtype=np.float64)
+    nx = np.asarray(along, dtype=np.float64)
+    top = float(np.sort(xs)[-min(f.nth, len(xs))])
+    lo, hi = top - f.window_m, top + 2 * f.bin_m
+    slab = xs[xs >= lo]
+    counts, _ = np.histogram(slab, bins=np.arange(lo, hi + f.bin_m, f.bin_m))
+    typical = float(np.percentile(counts, 75))
+    b = _outer_bin(slab, lo, hi, f.bin_m, max(f.min_edge_points, f.edge_share * typical))
+    inside = np.sort(slab[slab <= b[1]]) if b is not None else np.sort(slab)
+    edge = float(inside[-min(f.nth, len(inside))])
+    lo, hi = edge - f.face_depth_m, edge + 2 * f.bin_m
+    face = xs[(nx >= f.normal_cos) & (xs >= lo) & (xs <= hi)]
+    if len(face) >= f.min_face_points:
+        counts, _ = np.histogram(face, bins=np.arange(lo, hi + f.bin_m, f.bin_m))
+        b = _outer_bin(face, lo, hi, f.bin_m, max(f.min_face_points, f.face_share * counts.max()))
+        if b is not None:
+            near = face[np.abs(face - 0.5 * (b[0] + b[1])) <= 2 * f.bin_m]
+            if np.percentile(near, 90) - np.percentile(near, 10) <= f.flat_m:
+                return float(np.median(near)), "face"
+    cap = (xs >= edge - f.face_depth_m) & (xs <= edge)
+    apex = _cap_apex(np.asarray(lateral, dtype=np.float64)[cap], xs[cap], f.cap_rms_m)
+    if apex is not None and abs(apex - edge) <= f.face_depth_m:
+        return apex, "cap"
+    return edge, "edge"
+
+
+def _largest_component(q: F64, cell_m: float) -> NDArray[np.bool_]:
+    """The points of ``q`` in the largest group of occupied ``cell_m`` cells connected through
+    faces, edges or corners."""
+    from scipy import ndimage
+
+    cells = np.floor((q - q.min(axis=0)) / cell_m).astype(np.int64)
+    grid = np.zeros(tuple(cells.max(axis=0) + 1), dtype=bool)
+    grid[tuple(cells.T)] = True
+    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+    point_label = labels[tuple(cells.T)]
+    largest = int(np.argmax(np.bincount(point_label)[1:])) + 1 if n else 0
+    return np.asarray(point_label == largest)
 
 
 def standing_object(
@@ -121,48 +286,51 @@ def standing_object(
     *,
     floor_tol_m: float = 0.02,
     cell_m: float = 0.05,
-    trim: float = 0.001,
-    face_band: float | None = 0.02,
+    fit: FaceFit | None = None,
 ) -> StandingObject:
-    """Segment the object of a clipped cloud (an object and some floor around it): points
-    more than ``floor_tol_m`` above the floor, the largest group of them connected through
-    occupied cells of ``cell_m``; its box's height is measured from the floor plane (the
-    object stands on it), so the slab hidden in the floor tolerance is not lost, up to the
-    ``1 − trim`` height percentile. With ``face_band`` the horizontal extents are the
-    distances between the outer faces (:func:`face_extent`) along the box's axes — right for
-    objects with flat sides (plinths, crates, benches), short for rounded ones; None: the
-    trimmed box.
+    """Segment and measure the object of a clipped cloud (an object and some floor around it).
+
+    The floor is the support plane (:func:`floor_height` of the horizontal surface points);
+    the object is the largest group of points more than ``floor_tol_m`` above it connected
+    through occupied cells of ``cell_m``; its yaw is that of its smallest footprint box. Each
+    of its four sides and its top is then located by :func:`outer_side` on the points that lie
+    on a surface (strays floating off one removed, see :class:`FaceFit`): a face seen by the
+    points gives its median, an unseen or rounded side its outermost well-populated points. The
+    height runs from the floor plane, so the slab hidden in the floor tolerance is not lost.
 
     Raises:
-        ValueError: fewer than 3 points above the floor.
+        ValueError: no floor, or fewer than 3 points above it.
     """
-    from scipy import ndimage
-
+    f = fit or FaceFit()
     p = np.asarray(xyz, dtype=np.float64)
-    floor_z = floor_height(p[:, 2])
-    above = p[:, 2] > floor_z + floor_tol_m
-    if above.sum() < 3:
+    if len(p) < 3:
+        raise ValueError(f"a standing object needs at least 3 points, got {len(p)}")
+    normals, offset = local_planes(p, f.k)
+    surface = offset <= f.max_offset
+    floor_z = floor_height(p[surface & (np.abs(normals[:, 2]) >= f.normal_cos), 2])
+    above = np.flatnonzero(p[:, 2] > floor_z + floor_tol_m)
+    if len(above) < 3:
         raise ValueError("fewer than 3 points above the floor: no standing object")
-    q = p[above]
-    cells = np.floor((q - q.min(axis=0)) / cell_m).astype(np.int64)
-    grid = np.zeros(tuple(cells.max(axis=0) + 1), dtype=bool)
-    grid[tuple(cells.T)] = True
-    labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
-    point_label = labels[tuple(cells.T)]
-    largest = int(np.argmax(np.bincount(point_label)[1:])) + 1 if n else 0
     mask = np.zeros(len(p), dtype=bool)
-    mask[np.flatnonzero(above)[point_label == largest]] = True
-    box = oriented_box(p[mask], trim=trim)
-    top = float(np.percentile(p[mask, 2], 100 * (1 - trim)))
-    length, width = box.extents[0], box.extents[1]
-    centre = np.array([box.centre[0], box.centre[1], 0.5 * (top + floor_z)])
-    if face_band is not None:
-        a = np.radians(box.yaw_deg)
-        c, sn = np.cos(a), np.sin(a)
-        u0, u1 = face_extent(p[mask, 0] * c + p[mask, 1] * sn, face_band)
-        v0, v1 = face_extent(-p[mask, 0] * sn + p[mask, 1] * c, face_band)
-        length, width = u1 - u0, v1 - v0
-        uc, vc = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
-        centre[:2] = [uc * c - vc * sn, uc * sn + vc * c]
-    extents = np.array([length, width, top - floor_z])
-    return StandingObject(mask, floor_z, OrientedBox(centre, box.yaw_deg, extents))
+    mask[above[_largest_component(p[above], cell_m)]] = True
+    yaw_deg = oriented_box(p[mask], trim=0.001).yaw_deg
+    keep = mask & surface
+    q, n = p[keep], normals[keep]
+    a = np.radians(yaw_deg)
+    axes = np.array([[np.cos(a), np.sin(a), 0.0], [-np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
+    coords, along = q @ axes.T, np.abs(n @ axes.T)
+    across = ((1, 2), (0, 2), (0, 1))
+    found = [
+        outer_side(sign * coords[:, i], along[:, i], coords[:, across[i]], f)
+        for i in (0, 1)
+        for sign in (1.0, -1.0)
+    ]
+    top, top_kind = outer_side(coords[:, 2], along[:, 2], coords[:, :2], f)
+    (u1, _), (u0, _), (v1, _), (v0, _) = found
+    u0, v0 = -u0, -v0
+    uc, vc = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
+    centre = np.array([uc * axes[0, 0] + vc * axes[1, 0], uc * axes[0, 1] + vc * axes[1, 1], 0.0])
+    centre[2] = 0.5 * (top + floor_z)
+    extents = np.array([u1 - u0, v1 - v0, top - floor_z])
+    sides = (*(kind for _, kind in found), top_kind)
+    return StandingObject(mask, floor_z, OrientedBox(centre, yaw_deg, extents), sides)

@@ -28,9 +28,10 @@ class MetricsConfig(StageConfig):
     """Threshold of precision / recall / F-score, in the clouds' units; unset: 5 × the
     reference's median nearest-neighbour spacing."""
     object_sizes: bool = True
-    """With a truth file: measure each object and compare it with the true sizes (with an
-    `object_id` attribute, the oriented box of each object's points; otherwise the object
-    standing within `object_margin_m` of its true box, segmented from the floor)."""
+    """With a truth file: measure each object and compare it with the true sizes. The object
+    is looked for within `object_margin_m` of its true box, segmented from the floor it stands
+    on, and each side located from the points alone (a face's median, or an unseen side's
+    outermost points); an `object_id` attribute is not used."""
     object_margin_m: float = Field(default=0.3, gt=0)
     """How far around an object's true box its points are looked for (m)."""
 

@@ -1,0 +1,201 @@
+"""Object sizes measured side by side on synthetic scans: a bench (thin seat on legs, sparse end
+faces, one long side unseen), a statue-like shape (box plinth, rounded head on top) and a crate
+on a 1 cm voxel grid, each with range noise and stray points, standing on a floor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fusion.metrics.sizes import FaceFit, floor_height, local_planes, outer_side, standing_object
+
+NOISE_M = 0.002
+
+
+def _faces(
+    rng: np.random.Generator,
+    lo: tuple[float, float, float],
+    hi: tuple[float, float, float],
+    spacing_m: dict[str, float],
+) -> np.ndarray:
+    """Points on the faces of the axis-aligned box [lo, hi] named in ``spacing_m`` (``x+``,
+    ``x-``, ``y+``, ``y-``, ``z+``; the bottom stands on the floor, unseen), each face with its
+    own mean point spacing (a face seen from far or at a grazing angle is sparse)."""
+    lo_a, hi_a = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    out = []
+    for name, spacing in spacing_m.items():
+        axis, sign = "xyz".index(name[0]), name[1]
+        others = [i for i in range(3) if i != axis]
+        area = np.prod(hi_a[others] - lo_a[others])
+        p = rng.uniform(lo_a, hi_a, (max(int(area / spacing**2), 1), 3))
+        p[:, axis] = hi_a[axis] if sign == "+" else lo_a[axis]
+        p[:, axis] += rng.normal(0.0, NOISE_M, len(p))  # range noise across the face
+        out.append(p)
+    return np.vstack(out)
+
+
+def _floor(
+    rng: np.random.Generator, half_m: tuple[float, float], footprint: np.ndarray
+) -> np.ndarray:
+    """A noisy floor at z = 0 around the object, none under its footprint ((2,) half sizes)."""
+    n = int(4 * half_m[0] * half_m[1] / 0.01**2)
+    p = np.column_stack(
+        [rng.uniform(-half_m[0], half_m[0], n), rng.uniform(-half_m[1], half_m[1], n)]
+    )
+    p = p[np.any(np.abs(p) > footprint, axis=1)]
+    return np.column_stack([p, rng.normal(0.0, NOISE_M, len(p))])
+
+
+def _strays(rng: np.random.Generator, size: np.ndarray, n: int) -> np.ndarray:
+    """Isolated points floating 1–5 cm off the object's box (stray photo points), and a small
+    blob of 8 points 2.5 cm off its +y side at mid-height."""
+    half = size / 2
+    side = rng.integers(0, 2, n)
+    p = rng.uniform(-half, half, (n, 3))
+    p[np.arange(n), side] = np.sign(rng.normal(size=n)) * (half[side] + rng.uniform(0.01, 0.05, n))
+    p[:, 2] += half[2]
+    blob = rng.normal(0.0, 0.004, (8, 3)) + [0.0, half[1] + 0.025, half[2]]
+    return np.vstack([p, blob])
+
+
+def _place(p: np.ndarray, yaw_deg: float, t: tuple[float, float, float]) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(p @ R.T + np.asarray(t), dtype=np.float64)
+
+
+def _bench(rng: np.random.Generator, length: float, w: float, h: float) -> np.ndarray:
+    """A bench as the scene generator builds it: a 6 cm seat on two panel legs set in 0.1 of the
+    length; its end faces sparse, the seat's -y side unseen."""
+    seat_t, leg_t, inset = 0.06, 0.06, 0.1 * length
+    seat = _faces(
+        rng,
+        (-length / 2, -w / 2, h - seat_t),
+        (length / 2, w / 2, h),
+        {"z+": 0.01, "y+": 0.01, "x+": 0.02, "x-": 0.02},
+    )
+    legs = [
+        _faces(
+            rng,
+            (x - leg_t / 2, -0.425 * w, 0.0),
+            (x + leg_t / 2, 0.425 * w, h - seat_t),
+            {"x+": 0.015, "x-": 0.015, "y+": 0.015},
+        )
+        for x in (-length / 2 + inset, length / 2 - inset)
+    ]
+    return np.vstack([seat, *legs])
+
+
+def _statue(rng: np.random.Generator, length: float, w: float, h: float) -> np.ndarray:
+    """A plinth (0.18 of the height) under an ellipsoid torso, a neck and a round head whose top
+    is the object's top, the figure's surfaces scanned with about 1 cm spacing but for the
+    head's very top."""
+    plinth_h = 0.18 * h
+    plinth = _faces(
+        rng,
+        (-length / 2, -w / 2, 0.0),
+        (length / 2, w / 2, plinth_h),
+        {"z+": 0.01, "x+": 0.012, "x-": 0.012, "y+": 0.012, "y-": 0.012},
+    )
+    head_r = min(0.12 * h, 0.3 * min(length, w))
+    parts = [
+        ((0.0, 0.0, plinth_h + 0.27 * h), (0.3 * length, 0.36 * w, 0.27 * h)),
+        ((0.0, 0.0, h - head_r), (head_r, head_r, head_r)),
+    ]
+    figure = []
+    for centre, semi in parts:
+        d = rng.normal(size=(int(4 * np.pi * np.mean(semi) ** 2 / 0.01**2), 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        r = 1.0 + rng.normal(0.0, NOISE_M / min(semi), (len(d), 1))
+        figure.append(np.asarray(centre) + d * r * np.asarray(semi))
+    neck_z = rng.uniform(plinth_h + 0.5 * h, h - head_r, 2_000)
+    neck_a = rng.uniform(0.0, 2 * np.pi, 2_000)
+    neck_r = 0.35 * head_r
+    figure.append(np.column_stack([neck_r * np.cos(neck_a), neck_r * np.sin(neck_a), neck_z]))
+    pts = np.vstack([plinth, *figure])
+    # A scan from below seldom hits the very apex: its top 6 mm hold no points.
+    return pts[(pts[:, 2] >= 0.0) & (pts[:, 2] <= h - 0.006)]
+
+
+def _voxel_centroids(p: np.ndarray, voxel_m: float) -> np.ndarray:
+    """The centroid of each occupied voxel (the fused cloud's grid)."""
+    keys = np.floor(p / voxel_m).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inv.ravel(), p)
+    return np.asarray(sums / counts[:, None], dtype=np.float64)
+
+
+def _scene(
+    rng: np.random.Generator, obj: np.ndarray, size: np.ndarray, yaw_deg: float
+) -> np.ndarray:
+    floor = _floor(rng, (size[0] / 2 + 0.3, size[1] / 2 + 0.3), size[:2] / 2)
+    strays = _strays(rng, size, 40)
+    return _place(np.vstack([floor, obj, strays]), yaw_deg, (12.0, -7.0, 100.0))
+
+
+def _assert_sizes(cloud: np.ndarray, size: np.ndarray, tol_pct: float = 0.5) -> None:
+    seg = standing_object(cloud)
+    pct = 100.0 * (seg.box.extents - size) / size
+    assert np.all(np.abs(pct) < tol_pct), (pct, seg.sides)
+    assert seg.floor_z == pytest.approx(100.0, abs=0.001)
+
+
+@pytest.mark.parametrize(("length", "yaw_deg"), [(1.5, 12.0), (3.0, -7.0)])
+def test_a_bench_with_sparse_ends_and_an_unseen_side(length: float, yaw_deg: float) -> None:
+    rng = np.random.default_rng(int(length * 10))
+    size = np.array([length, 0.4, 0.45])
+    cloud = _scene(rng, _bench(rng, *size), size, yaw_deg)
+    seg = standing_object(cloud)
+    assert seg.sides[:2] == ("face", "face")  # the sparse end faces are found
+    assert "edge" in seg.sides[2:4]  # the seat's unseen side: the top's outer points
+    _assert_sizes(cloud, size)
+
+
+def test_a_statue_with_a_rounded_top() -> None:
+    rng = np.random.default_rng(5)
+    size = np.array([0.8, 0.6, 1.8])
+    cloud = _scene(rng, _statue(rng, *size), size, 30.0)
+    seg = standing_object(cloud)
+    assert seg.sides[4] == "cap"  # a head, not a face
+    _assert_sizes(cloud, size)
+
+
+def test_a_crate_on_a_voxel_grid() -> None:
+    rng = np.random.default_rng(6)
+    size = np.array([0.6, 0.5, 0.7])
+    faces = {"z+": 0.004, "x+": 0.004, "y+": 0.004, "y-": 0.006}  # x- unseen
+    crate = _faces(rng, tuple(-size[:2] / 2) + (0.0,), tuple(size[:2] / 2) + (size[2],), faces)
+    cloud = _voxel_centroids(_scene(rng, crate, size, 35.0), 0.01)
+    _assert_sizes(cloud, size)
+
+
+def test_the_floor_is_the_support_plane_under_a_large_top() -> None:
+    # A 6 m plinth's top holds ten times the points of the floor still visible around it.
+    rng = np.random.default_rng(8)
+    z = np.concatenate([rng.normal(0.0, NOISE_M, 2_000), rng.normal(1.0, NOISE_M, 20_000)])
+    assert floor_height(z) == pytest.approx(0.0, abs=0.001)
+    with pytest.raises(ValueError, match="no floor"):
+        floor_height(np.array([]))
+
+
+def test_strays_float_off_their_neighbours_plane() -> None:
+    rng = np.random.default_rng(9)
+    plane = np.column_stack([rng.uniform(0, 1, (4_000, 2)), rng.normal(0, NOISE_M, 4_000)])
+    stray = np.array([[0.5, 0.5, 0.03]])
+    normals, offset = local_planes(np.vstack([plane, stray]))
+    assert offset[-1] > FaceFit().max_offset > np.percentile(offset[:-1], 99)
+    assert np.median(np.abs(normals[:-1, 2])) > 0.99
+
+
+def test_outer_side_of_a_face_and_of_an_edge() -> None:
+    rng = np.random.default_rng(10)
+    face = rng.normal(1.0, NOISE_M, 500)  # a flat face at x = 1 seen head-on
+    inner = rng.uniform(0.0, 1.0, 5_000)  # the top surface running up to it
+    x = np.concatenate([face, inner, [1.04, 1.05]])  # two strays beyond
+    along = np.concatenate([np.ones(500), np.zeros(5_000), [1.0, 1.0]])
+    lateral = rng.uniform(0.0, 1.0, (len(x), 2))
+    pos, kind = outer_side(x, along, lateral)
+    assert kind == "face" and pos == pytest.approx(1.0, abs=0.0005)
+    pos, kind = outer_side(x[500:], along[500:], lateral[500:])  # the face unseen: its edge
+    assert kind == "edge" and pos == pytest.approx(1.0, abs=0.002)
