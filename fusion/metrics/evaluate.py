@@ -125,17 +125,25 @@ def _object_crops(
         chunks = (c.xyz for c in iter_las_chunks(cloud_path, chunk_points=1_000_000))
     else:
         chunks = iter([read_cloud(cloud_path).xyz])
+    # Each object's crop as a box in lidar_local (axes: its columns are the box axes) and,
+    # to test a chunk cheaply before transforming any point, its bounds in the cloud's frame.
+    boxes = []
+    for obj in objects:
+        axes = np.asarray(obj["box"]["axes"], dtype=np.float64)
+        half = np.asarray(obj["box"]["half_extents"], dtype=np.float64)
+        lo = np.array([-half[0] - margin_m, -half[1] - margin_m, -half[2] - 0.2])
+        hi = half + margin_m
+        centre = np.asarray(obj["box"]["centre"], dtype=np.float64)
+        corners = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)])
+        corners_local = centre + (lo + corners * (hi - lo)) @ axes.T
+        corners_cloud = T_local_cloud.inverse().apply(corners_local)
+        boxes.append((axes, centre, lo, hi, corners_cloud.min(axis=0), corners_cloud.max(axis=0)))
     parts: list[list[np.ndarray]] = [[] for _ in objects]
     for xyz in chunks:
-        local = T_local_cloud.apply(xyz)
-        for k, obj in enumerate(objects):
-            # axes: the box frame's rotation (its columns are the box axes in lidar_local)
-            axes = np.asarray(obj["box"]["axes"], dtype=np.float64)
-            half = np.asarray(obj["box"]["half_extents"], dtype=np.float64)
-            rel = (local - np.asarray(obj["box"]["centre"], dtype=np.float64)) @ axes
-            near = np.all(np.abs(rel[:, :2]) <= half[:2] + margin_m, axis=1)
-            near &= (rel[:, 2] >= -half[2] - 0.2) & (rel[:, 2] <= half[2] + margin_m)
-            parts[k].append(xyz[near])
+        for k, (axes, centre, lo, hi, c_lo, c_hi) in enumerate(boxes):
+            cand = xyz[np.all((xyz >= c_lo) & (xyz <= c_hi), axis=1)]
+            rel = (T_local_cloud.apply(cand) - centre) @ axes
+            parts[k].append(cand[np.all((rel >= lo) & (rel <= hi), axis=1)])
     return [np.concatenate(p) if p else np.empty((0, 3)) for p in parts]
 
 
