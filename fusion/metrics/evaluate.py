@@ -34,6 +34,10 @@ class MetricsOptions:
 FEATURE_SAMPLE = 500_000
 """Points of the subsample used for features, sizes and C2C when every point is evaluated."""
 
+OBJECT_SAMPLE = 400_000
+"""At most this many points of an object's crop are measured (a uniform random subset beyond
+it): the per-point local planes of the size measure stay within memory on any scan."""
+
 
 def evaluate(
     cloud_path: Path,
@@ -88,7 +92,9 @@ def evaluate(
     if reference is not None:
         result["c2c"] = _c2c(cloud.xyz, reference, options)
     if truth is not None and options.object_sizes:
-        result["objects"] = _objects_in_place(truth, cloud_path, alignment, options.object_margin_m)
+        result["objects"] = _objects_in_place(
+            truth, cloud_path, alignment, options.object_margin_m, options.seed
+        )
     if truth is not None and registration is not None:
         result["registration"] = _registration_error(registration, truth, alignment, cameras)
     return result
@@ -148,11 +154,12 @@ def _object_crops(
 
 
 def _objects_in_place(
-    truth_path: Path, cloud_path: Path, alignment: Path | None, margin_m: float
+    truth_path: Path, cloud_path: Path, alignment: Path | None, margin_m: float, seed: int = 0
 ) -> list[dict[str, Any]]:
     """Each of the truth's objects measured on the cloud where it stands: every point within
-    ``margin_m`` of its true box, then the standing object segmented from them and each of its
-    sides located (:func:`~fusion.metrics.sizes.standing_object`). The truth only says where to
+    ``margin_m`` of its true box (at most :data:`OBJECT_SAMPLE` of them, a random subset), then
+    the standing object segmented from them and each of its sides located
+    (:func:`~fusion.metrics.sizes.standing_object`). The truth only says where to
     look; the extents come from the points. Objects with too few points there (outside a
     clipped cloud) are left out."""
     from fusion.synth import load_truth
@@ -161,9 +168,12 @@ def _objects_in_place(
     objects = truth.data["objects"]
     crops = _object_crops(cloud_path, objects, _truth_frame(truth, alignment).inverse(), margin_m)
     rows = []
+    rng = np.random.default_rng(seed)
     for obj, xyz in zip(objects, crops, strict=True):
         if len(xyz) < 50:
             continue
+        if len(xyz) > OBJECT_SAMPLE:
+            xyz = xyz[np.sort(rng.choice(len(xyz), OBJECT_SAMPLE, replace=False))]
         try:
             seg = standing_object(xyz)
         except ValueError:
