@@ -1,10 +1,11 @@
 """Object sizes against the truth on finished runs, as the metrics stage measures them.
 
-For each run folder (a ``fusion run`` output with ``scene/truth.json`` and ``align/yaw.json``),
-the axis-aligned LiDAR (``align/aligned.laz``) and, where the run has one, the fused cloud
-(``fuse/fused.las`` or ``.laz``) are evaluated by the function behind ``fusion metrics CLOUD
---truth scene/truth.json --alignment align/yaw.json``; every object's length, width and height
-error is printed, with the mean absolute and the largest error over all of them.
+For each run folder (a ``fusion run`` output with ``scene/truth.json``), the axis-aligned LiDAR
+(``align/aligned.laz``) and the fused cloud (``fuse/fused.las`` or ``.laz``), those it has, are
+evaluated by the function behind ``fusion metrics CLOUD --truth scene/truth.json --alignment
+align/yaw.json`` (without ``align/yaw.json`` the clouds are taken in the LAS file's frame);
+every object's length, width and height error is printed, with the mean absolute and the
+largest error over all of them.
 
     .venv/bin/python scripts/bench_sizes.py runs/demo runs/experiments/objects/*/default/rep*
 """
@@ -30,12 +31,13 @@ def _clouds(run: Path) -> list[tuple[str, Path]]:
 def measure(run: Path, options: MetricsOptions) -> list[dict[str, Any]]:
     """One row per object and cloud of ``run``: its name, the cloud, the errors in %."""
     rows = []
+    yaw = run / "align" / "yaw.json"
     for kind, cloud in _clouds(run):
         result = evaluate(
             cloud,
             options,
             truth=run / "scene" / "truth.json",
-            alignment=run / "align" / "yaw.json",
+            alignment=yaw if yaw.exists() else None,
         )
         for obj in result["objects"]:
             rows.append(
