@@ -16,8 +16,9 @@ from typing import Any
 from fusion.atomic import read_json_object, write_json_atomic
 from fusion.clip.frames import map_camera
 from fusion.errors import InputError
+from fusion.registration.config import FocusConfig
 from fusion.sfm.gravity import estimate_gravity
-from fusion.types import CameraView, Sim3
+from fusion.types import F64, CameraView, Sim3
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +119,54 @@ def camera_scale_range(
     )
     new = hints.model_copy(update={"source_scale_range": (lo / h, hi / h)})
     return cfg.model_copy(update={"hints": new})
+
+
+def with_camera_focus(cfg: Any, views: list[CameraView] | None, source: Any) -> Any:
+    """``cfg`` (a RegisterConfig) with ``hints.source_focus`` from the cameras
+    (:func:`camera_focus` at ``cfg.camera_focus``), when there are cameras and no focus was
+    given; unchanged (with a note in the log) when their axes do not converge."""
+    if views is None or cfg.camera_focus is None or cfg.hints.source_focus is not None:
+        return cfg
+    found = camera_focus(views, cfg.camera_focus)
+    if found is None:
+        log.info("%s: the cameras' optical axes do not converge: no photographed object", source)
+        return cfg
+    centre, radius = found
+    log.info(
+        "the cameras look at (%s), within %.3g photo units",
+        ", ".join(f"{v:.3f}" for v in centre),
+        radius,
+    )
+    focus = {"centre": tuple(float(v) for v in centre), "radius": radius}
+    hints = cfg.hints.model_copy(update={"source_focus": FocusConfig(**focus)})
+    return cfg.model_copy(update={"hints": hints})
+
+
+def camera_focus(views: list[CameraView], share: float = 0.4) -> tuple[F64, float] | None:
+    """(centre, radius) of what the photos were taken of, in the photo frame: the point nearest
+    to every camera's optical axis (least squares), and ``share`` × the cameras' median
+    distance to it. None when the axes do not converge in front of most cameras (parallel
+    axes: a walk along a corridor, a flight over a façade) or there are fewer than 3 views."""
+    import numpy as np
+
+    if len(views) < 3:
+        return None
+    centres = np.array([v.centre_world for v in views])
+    axes = np.array([v.R_cam_world[2] for v in views])  # the camera z axes, world frame
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    for c, d in zip(centres, axes, strict=True):
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ c
+    lam = np.linalg.eigvalsh(A)
+    if lam[0] < 0.05 * lam[-1]:  # near-parallel axes: no point they all look at
+        return None
+    focus = np.asarray(np.linalg.solve(A, b), dtype=np.float64)
+    depth = np.einsum("ij,ij->i", focus - centres, axes)
+    if np.mean(depth > 0) < 0.8:
+        return None
+    return focus, share * float(np.median(np.linalg.norm(focus - centres, axis=1)))
 
 
 def write_registered_cameras(

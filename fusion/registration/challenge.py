@@ -30,8 +30,8 @@ from fusion.registration.prepared import (
     box_mask,
     fine_chain,
     fitness_of,
+    focused_subset,
     prepare_cloud,
-    subset,
 )
 from fusion.registration.preprocess import nn_distances, subsample
 from fusion.types import F64, RegistrationResult, Sim3
@@ -79,6 +79,34 @@ def structure_weights(xyz: F64, neighbours: int = 16) -> F64:
     return np.nan_to_num(eigen_features(xyz, k)["surface_variation"], nan=0.0)
 
 
+_MIN_FOCUS_POINTS = 50
+"""Source points the focus must hold for :func:`rival_weights` to use it."""
+
+
+def rival_weights(xyz: F64, focus: tuple[F64, float] | None) -> F64:
+    """(N, K) weights rivals are compared by, one column per score (:func:`weighted_share`
+    takes the lowest): :func:`structure_weights`, and with a ``focus`` (centre, radius) of
+    the photographed object (centred source frame) the same inside it only. A room's
+    half-turned twin fits the room's walls and corners as well as the right alignment does
+    but not the object the cameras looked at; a turned, rescaled twin of the object fits the
+    object but not the room. The right alignment fits both."""
+    weights = structure_weights(xyz)[:, None]
+    if focus is None:
+        return weights
+    inside = np.linalg.norm(xyz - focus[0], axis=1) <= focus[1]
+    if inside.sum() < _MIN_FOCUS_POINTS:
+        return weights
+    return np.concatenate([weights, weights * inside[:, None]], axis=1)
+
+
+def weighted_share(weights: F64, inside: np.ndarray) -> float:
+    """The lowest, over the columns of (N,) or (N, K) ``weights``, of the share of the weight
+    on the points ``inside``."""
+    w = weights.reshape(len(weights), -1)
+    shares = np.sum(w * inside[:, None], axis=0) / np.maximum(np.sum(w, axis=0), 1e-300)
+    return float(np.min(shares))
+
+
 def tight_fitness(
     ps: PreparedCloud, pt: PreparedCloud, T: Sim3, cfg: RegistrationConfig, weights: F64
 ) -> float:
@@ -86,8 +114,7 @@ def tight_fitness(
     resolutions of the target: a stricter score that separates an alignment from its
     near-symmetric twin."""
     _, _, residuals, resolution = fitness_of(ps, pt, T, cfg)
-    inside = residuals <= cfg.checks.rival_distance * resolution
-    return float(np.sum(weights * inside) / max(float(np.sum(weights)), 1e-300))
+    return weighted_share(weights, residuals <= cfg.checks.rival_distance * resolution)
 
 
 def rival_score(
@@ -98,9 +125,7 @@ def rival_score(
     puts the floor on the ceiling, the structure-weighted one that fits the edges and leaves
     a wall off the target; the right one has both."""
     fitness, _, residuals, resolution = fitness_of(ps, pt, T, cfg)
-    inside = residuals <= cfg.checks.rival_distance * resolution
-    structure = float(np.sum(weights * inside) / max(float(np.sum(weights)), 1e-300))
-    return fitness * structure
+    return fitness * weighted_share(weights, residuals <= cfg.checks.rival_distance * resolution)
 
 
 def flips(
@@ -257,9 +282,10 @@ def restarts(
     starts: list[Sim3],
     cfg: RegistrationConfig,
     seed: int,
+    weights: F64,
 ) -> list[Try]:
     """The quick chain (:func:`quick_config`) from each of ``starts`` that passes the
-    :func:`screen`, on the source subset ``ps_sub``, each scored by its structure-weighted
+    :func:`screen`, on the source subset ``ps_sub``, each scored by its ``weights``-weighted
     fitness × fitness (:func:`rival_score`)."""
     reach = 4.0 * cfg.checks.inlier_distance * max(pt.voxel, T_best.scale * ps_sub.voxel)
     kept = screen(ps_sub, pt, T_best, starts, reach, cfg.checks.restart_screen)
@@ -281,7 +307,6 @@ def restarts(
         # Independent restarts on two threads (the KD-tree queries release the GIL).
         with ThreadPoolExecutor(max_workers=2) as pool:
             refined = list(pool.map(refine, kept))
-    weights = structure_weights(ps_sub.xyz)
     # A restart whose scale ran away (a cloud shrunk to a point lies on any surface) is no
     # rival: the scale check would refuse it.
     limit = np.log(cfg.checks.max_fine_scale_change)
@@ -300,12 +325,12 @@ def refine_rival(
     rival: Try,
     cfg: RegistrationConfig,
     seed: int,
+    weights: F64,
 ) -> tuple[Try, Try]:
     """The whole chain from ``rival`` on the subset, then winner and rival compared by
     :func:`rival_score`; a rival that wins is finished on every source point ``ps``.
     Returns (winner, loser), their fitness the structure-weighted one (the ambiguity check
     compares those: a loser that fits the edges as well is a twin, whatever its planes)."""
-    weights = structure_weights(ps_sub.xyz)
     T_r, _ = fine_chain(ps_sub, pt, rival.T, cfg, seed + 200)
     best = Try(tight_fitness(ps_sub, pt, winner.T, cfg, weights), winner.T, winner.start_scale)
     other = Try(tight_fitness(ps_sub, pt, T_r, cfg, weights), T_r, rival.start_scale)
@@ -379,9 +404,10 @@ def challenge(
 ) -> Challenge:
     """Challenge the fine chain's ``T`` (centred frames) by the rivals; see the module."""
     t0 = time.perf_counter()
-    ps_sub = subset(prep.ps, cfg.checks.restart_points, seed)
+    ps_sub = focused_subset(prep.ps, cfg.checks.restart_points, seed, prep.source_focus)
     pt = challenge_target(prep, T, coarse, ps_sub, cfg, seed)
-    mine = Try(rival_score(ps_sub, pt, T, cfg, structure_weights(ps_sub.xyz)), T, start_scale)
+    weights = rival_weights(ps_sub.xyz, prep.source_focus)
+    mine = Try(rival_score(ps_sub, pt, T, cfg, weights), T, start_scale)
     # Tries are compared at one inlier distance in target units, where a smaller copy of the
     # source always fits better (shrunk far enough, it lies on one patch of floor); so a
     # restart whose scale left its start's or the winner's by more than the fine chain may
@@ -389,7 +415,7 @@ def challenge(
     tries = [
         mine,
         *kept_scale(
-            restarts(ps_sub, pt, T, rival_starts(prep.ps, pt, T, coarse, cfg), cfg, seed),
+            restarts(ps_sub, pt, T, rival_starts(prep.ps, pt, T, coarse, cfg), cfg, seed, weights),
             cfg,
             T.scale,
         ),
@@ -413,7 +439,7 @@ def challenge(
         if out.T is not T:
             # The new winner has its own rivals (its slides by a bay, its turns): try them.
             starts = rival_starts(prep.ps, pt, out.T, None, cfg)
-            fresh = restarts(ps_sub, pt, out.T, starts, cfg, seed + 50)
+            fresh = restarts(ps_sub, pt, out.T, starts, cfg, seed + 50, weights)
             tries += kept_scale(fresh, cfg, out.T.scale)
             best = max(tries, key=lambda x: x.fitness)
     others = sorted((t for t in tries if distinct(t.T, out.T, shift)), key=lambda x: -x.fitness)
@@ -430,7 +456,7 @@ def challenge(
     winner = Try(best.fitness, out.T, out.start_scale)
     losers = []
     for rival in contenders:
-        winner, loser = refine_rival(prep.ps, ps_sub, pt, winner, rival, cfg, seed)
+        winner, loser = refine_rival(prep.ps, ps_sub, pt, winner, rival, cfg, seed, weights)
         losers.append(loser)
     out.T, out.start_scale = winner.T, winner.start_scale
     prep.steps.append(

@@ -74,6 +74,15 @@ class KnownDistanceConfig(StrictModel):
     """Their distance in target units (m)."""
 
 
+class FocusConfig(StrictModel):
+    """A sphere around what the photos were taken of (source units)."""
+
+    centre: Point3
+    """Its centre in the source frame."""
+    radius: float = Field(gt=0)
+    """Its radius in source units."""
+
+
 class HintsConfig(StrictModel):
     """Optional prior knowledge; each one narrows the search."""
 
@@ -92,6 +101,12 @@ class HintsConfig(StrictModel):
     gravity): the source is levelled first, the `upright_fpfh` coarse step then searches only
     yaw, scale and position, and a result that tilts the levelled source by more than
     `checks.max_tilt_deg` is refused. The target must be z-up (a scan after align_axes)."""
+
+    source_focus: FocusConfig | None = None
+    """What the photos were taken of (the register stage sets it from the `cameras` input: the
+    point the optical axes converge on). Rival alignments are compared by how well the source
+    fits inside this sphere: a room's half-turned twin fits its walls and floor as well as
+    the right alignment, but not the photographed object."""
 
     source_scale_range: tuple[float, float] | None = None
     """(lo, hi) target units per source unit the scale lies in, when known (the register stage

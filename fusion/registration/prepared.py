@@ -171,6 +171,22 @@ def subset(ps: PreparedCloud, points: int, seed: int) -> PreparedCloud:
     return PreparedCloud(subsample(ps.xyz, points, seed), ps.spacing, ps.voxel, ps.points_in)
 
 
+def focused_subset(
+    ps: PreparedCloud, points: int, seed: int, focus: tuple[F64, float] | None
+) -> PreparedCloud:
+    """:func:`subset`, but with a ``focus`` (centre, radius) half of the ``points`` drawn from
+    inside it: the photographed object is a few per cent of a voxelised photo cloud whose
+    floor reaches far, and a plain random subset would hold only a handful of its points."""
+    if focus is None:
+        return subset(ps, points, seed)
+    inside = np.linalg.norm(ps.xyz - focus[0], axis=1) <= focus[1]
+    half = points // 2
+    xyz = np.concatenate(
+        [subsample(ps.xyz[inside], half, seed), subsample(ps.xyz[~inside], points - half, seed)]
+    )
+    return PreparedCloud(xyz, ps.spacing, ps.voxel, ps.points_in)
+
+
 @dataclass
 class Prepared:
     """Both clouds ready for registration, in frames centred on their medians.
@@ -186,6 +202,8 @@ class Prepared:
         steps: the step records so far.
         focus: the (lo, hi) corners of the box (centred target frame) that ``pt`` was
             prepared in by :func:`focus_target`; None while ``pt`` is the whole target.
+        source_focus: (centre, radius) of the photographed object in the centred source
+            frame (``hints.source_focus``); None without one.
     """
 
     ps: PreparedCloud
@@ -196,6 +214,7 @@ class Prepared:
     T_start: Sim3 | None
     steps: list[dict[str, Any]]
     focus: tuple[F64, F64] | None = None
+    source_focus: tuple[F64, float] | None = None
 
     def uncentred(self, T: Sim3) -> Sim3:
         """``T`` between the centred frames as T_target_source between the input frames."""

@@ -161,7 +161,11 @@ def prepare(
     check_points(pt.xyz, f"{target_name} (after preprocessing)")
     T_start = None if T_init is None else to_tgt @ T_init @ to_src.inverse()
     steps: list[dict[str, Any]] = [{"step": "preprocess", "time_s": time.perf_counter() - t0}]
-    return Prepared(ps, pt, tgt_c, to_src, to_tgt, T_start, steps)
+    prep = Prepared(ps, pt, tgt_c, to_src, to_tgt, T_start, steps)
+    if cfg.hints.source_focus is not None:
+        centre = np.asarray(cfg.hints.source_focus.centre, dtype=np.float64)
+        prep.source_focus = (to_src.apply(centre[None])[0], cfg.hints.source_focus.radius)
+    return prep
 
 
 def coarse_step(
@@ -181,6 +185,7 @@ def coarse_step(
     if isinstance(reg, BaseRegistrator):  # the scale range, when known, rides on the job
         job = Job(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)
         job.scale_range = cfg.hints.source_scale_range
+        job.source_focus = prep.source_focus
         res = reg.run(job)
     else:
         res = reg.register(prep.ps.xyz, prep.pt.xyz, prep.T_start, seed=seed)

@@ -39,6 +39,8 @@ class Job:
         scale_range: (lo, hi) target units per source unit the scale is known to lie in
             (e.g. from the cameras' height above the floor); global registrators search it
             instead of a range of their own.
+        source_focus: (centre, radius) of the photographed object, source frame (from the
+            cameras); global registrators may draw their samples there.
     """
 
     source: F64
@@ -49,6 +51,7 @@ class Job:
     target_normals: F64 | None = None
     target_tree: cKDTree | None = field(default=None, repr=False)
     scale_range: tuple[float, float] | None = None
+    source_focus: tuple[F64, float] | None = None
 
     @property
     def start(self) -> Sim3:

@@ -18,6 +18,7 @@ from fusion.pipeline import Stage, StageContext, StageResult, register_stage
 from fusion.registration.cameras import (
     camera_scale_range,
     read_views,
+    with_camera_focus,
     with_camera_gravity,
     write_registered_cameras,
 )
@@ -45,6 +46,10 @@ class RegisterConfig(StageConfig, RegistrationConfig):
     max_camera_roll_deg: float = Field(default=15.0, gt=0)
     """Camera gravity is not used (a warning says so) when the cameras' x axes scatter about
     the horizontal by more than this RMS angle (the photos were not held upright)."""
+    camera_focus: float | None = Field(default=0.4, gt=0)
+    """With the `cameras` input and no `hints.source_focus`: the photographed object is the
+    point the cameras' optical axes converge on, within this share of their median distance
+    to it (`hints.source_focus`); null: no focus."""
 
 
 @register_stage
@@ -73,6 +78,7 @@ class RegisterStage(Stage):
         reg_cfg = camera_scale_range(
             with_camera_gravity(cfg, views, cameras), views, source.xyz, cameras
         )
+        reg_cfg = with_camera_focus(reg_cfg, views, cameras)
         outcome = register_clouds(
             source.xyz,
             target.xyz,

@@ -13,7 +13,13 @@ picked: the target's features are computed on the whole voxelised scan (up to
 ``target_points_ratio × max_points`` voxels, not a thin random subset of them), and the few
 right correspondences among many wrong ones still win.
 
-The scale hypotheses, the voxels per hypothesis, the refinement and the scoring are those of
+Points inside planes (by their FPFH) are left out of the pairs, and every screened model is
+scored by the share of structured source points it puts on the target's surfaces rather
+than by its pairs. With the photographed object known (``hints.source_focus``, from the
+cameras) the coarse voxel is set by the object's size and one point of each sample lies on
+it.
+
+The scale hypotheses, the refinement and the scoring of hypotheses are those of
 :mod:`fusion.registration.classical.ransac` (see its docstring); only the matcher differs.
 """
 
@@ -26,8 +32,13 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from fusion.registration.base import register_registrator
-from fusion.registration.classical.ransac import _FeatureConfig, _FeatureRegistrator
-from fusion.types import F64
+from fusion.registration.classical.ransac import (
+    _FeatureConfig,
+    _FeatureRegistrator,
+    robust_radius,
+)
+from fusion.registration.template import Estimate, Job
+from fusion.types import F64, Sim3
 
 
 class UprightFpfhConfig(_FeatureConfig):
@@ -38,6 +49,10 @@ class UprightFpfhConfig(_FeatureConfig):
     """`upright_fpfh`."""
     max_iterations: int = Field(default=20_000, gt=0)
     """Two-point samples drawn per scale hypothesis."""
+    max_points: int = Field(default=6000, gt=10)
+    """At most this many source points enter the feature matching (random subset): with the
+    coarse voxel set by the photographed object (`focus_voxels`) a photo cloud has tens of
+    thousands, and the object a few per cent of them."""
     candidates_per_point: int = Field(default=3, ge=1)
     """Each source point is paired with its this-many nearest target points in feature space
     (the right one is often not the first among a building's many similar surfaces)."""
@@ -64,6 +79,21 @@ class UprightFpfhConfig(_FeatureConfig):
     baselines give a noisy yaw)."""
     mutual_filter: bool = False
     """Keep only mutual nearest neighbours in feature space (fewer, surer pairs)."""
+    focus_voxels: float | None = Field(default=12.0, gt=0)
+    """With the photographed object known: the coarse voxel is its focus radius over this
+    (instead of `voxel_fraction` × the source's robust radius, which a far-reaching floor
+    makes too coarse to see the object). Null: `voxel_fraction`."""
+    focus_reach: float | None = Field(default=1.5, gt=0)
+    """With the photographed object known (the cameras' focus, see `hints.source_focus`), the
+    first point of every two-point sample is a source point within this many focus radii of
+    it (the object and what surrounds it, not the far floor that a hand-held camera sees at
+    grazing angles); the second is any. Null: both anywhere."""
+    max_flatness: float | None = Field(default=0.9, gt=0, le=1)
+    """Points whose FPFH says they lie inside a plane (:func:`flatness` above this) are left
+    out of the correspondences, in both clouds (null: keep all). A floor or wall point's
+    feature matches any other floor or wall point, so in a photo cloud that is mostly floor
+    such pairs drown the few right ones on the photographed object; the planes still count
+    in the fine steps and the checks."""
 
 
 _BATCH = 4000
@@ -71,11 +101,38 @@ _BATCH = 4000
 _SCREEN_PAIRS = 600
 """Correspondences every sample's model is first scored on (a random share)."""
 _SCREEN_KEEP = 40
-"""Models of a batch scored on every correspondence after the screening."""
+"""Models of a batch scored on the probe points after the screening."""
+_PROBE = 800
+"""Structured source points each screened model is scored on (geometry, not pairs)."""
 
 
 def _features(f: Any) -> F64:
     return np.ascontiguousarray(np.asarray(f.data, dtype=np.float64).T)
+
+
+_MIN_KEPT = 200
+"""Points a cloud keeps for its correspondences however flat they are (the least flat)."""
+
+
+def flatness(fpfh: F64) -> F64:
+    """(N,) share of each (N, 33) FPFH feature's mass in the fullest bin of each of its three
+    11-bin angle histograms, averaged: near 1 inside a plane (every neighbour's normal and
+    offset angles alike), lower at edges, corners and curved detail."""
+    blocks = fpfh.reshape(len(fpfh), 3, 11)
+    total = np.maximum(blocks.sum(axis=2), 1e-12)
+    return np.asarray((blocks.max(axis=2) / total).mean(axis=1))
+
+
+def structured(fpfh: F64, max_flatness: float | None) -> np.ndarray:
+    """Indices of the features at most ``max_flatness`` flat (:func:`flatness`); the
+    ``_MIN_KEPT`` least flat when fewer pass; all without a limit."""
+    if max_flatness is None:
+        return np.arange(len(fpfh))
+    flat = flatness(fpfh)
+    keep = np.flatnonzero(flat <= max_flatness)
+    if len(keep) < min(_MIN_KEPT, len(fpfh)):
+        keep = np.argsort(flat)[: min(_MIN_KEPT, len(fpfh))]
+    return keep
 
 
 def upright_models(p: F64, q: F64, i: np.ndarray, j: np.ndarray) -> tuple[F64, F64, F64]:
@@ -111,37 +168,114 @@ def fit_upright(p: F64, q: F64) -> F64:
 class UprightFpfh(_FeatureRegistrator):
     """FPFH correspondences, then a vectorised 2-point RANSAC over yaw, scale and translation."""
 
+    _focus: tuple[F64, float] | None = None
+    _frame: tuple[float, F64] = (1.0, np.zeros(3))
+
+    def solve(self, job: Job) -> Estimate:
+        """The base class's scale search, remembering the job's focus (start frame)."""
+        cfg = self.cfg
+        assert isinstance(cfg, UprightFpfhConfig)
+        self._focus = None
+        if job.source_focus is None:
+            return super().solve(job)
+        centre, radius = job.source_focus
+        self._focus = (job.start.apply(np.asarray(centre)[None])[0], job.start.scale * radius)
+        if cfg.focus_voxels is None:
+            return super().solve(job)
+        # The voxel fraction of the source's robust radius (as the base class measures it)
+        # that makes the coarse voxel the focus radius over `focus_voxels`.
+        src0 = job.start.apply(job.source)
+        r_s = robust_radius(src0, np.median(src0, axis=0))
+        fraction = min(0.5, self._focus[1] / cfg.focus_voxels / max(r_s, 1e-12))
+        self.cfg = cfg.model_copy(update={"voxel_fraction": fraction})
+        try:
+            return super().solve(job)
+        finally:
+            self.cfg = cfg
+
+    def _hypothesis(
+        self, search: Any, s: float, voxel_fraction: float, seed: int
+    ) -> tuple[float | None, Sim3 | None, dict[str, object]]:
+        self._frame = (s, search.c_s)  # the hypothesis's source frame: s × (x − c_s)
+        return super()._hypothesis(search, s, voxel_fraction, seed)
+
+    def _near_focus(self, xyz: F64) -> np.ndarray:
+        """Mask of the (hypothesis-frame) source points within ``focus_reach`` focus radii of
+        the photographed object (all without a focus)."""
+        cfg = self.cfg
+        assert isinstance(cfg, UprightFpfhConfig)
+        if self._focus is None or cfg.focus_reach is None:
+            return np.ones(len(xyz), dtype=bool)
+        s, c_s = self._frame
+        centre = s * (self._focus[0] - c_s)
+        near = np.linalg.norm(xyz - centre, axis=1) <= cfg.focus_reach * s * self._focus[1]
+        return near if near.sum() >= _MIN_KEPT // 4 else np.ones(len(xyz), dtype=bool)
+
     def _match(self, src: Any, tgt: Any, voxel: float, seed: int) -> F64:  # type: ignore[override]
         """The 4 × 4 best upright similarity of the FPFH correspondences of the source and
         target :class:`~fusion.registration.preprocess.Features` (numpy sampler, ``seed``)."""
         cfg = self.cfg
         assert isinstance(cfg, UprightFpfhConfig)
-        p, q = self._correspondences(src.xyz, tgt.xyz, _features(src.fpfh), _features(tgt.fpfh))
+        fs, ft = _features(src.fpfh), _features(tgt.fpfh)
+        near = self._near_focus(src.xyz)
+        ks, kt = structured(fs, cfg.max_flatness), structured(ft, cfg.max_flatness)
+        p, q = self._correspondences(src.xyz[ks], tgt.xyz[kt], fs[ks], ft[kt])
         if len(p) < 3:
             raise ValueError("too few correspondences")
+        # One point of each sample near the photographed object (when known), the other
+        # anywhere: the object's pairs are the likeliest right, and the room around it tells
+        # the right turn from the object's own symmetric twins.
+        first = np.flatnonzero(self._near_focus(p))
         dist = cfg.distance_factor * voxel
         rng = np.random.default_rng(seed)
-        best, best_count = None, -1
+        probe = self._probe(src.xyz[ks], near[ks], rng)
+        tree = cKDTree(tgt.xyz)
+        best, best_score = None, -1.0
         for _ in range(max(1, cfg.max_iterations // _BATCH)):
-            i, j = rng.integers(0, len(p), (2, _BATCH))
+            i, j = first[rng.integers(0, len(first), _BATCH)], rng.integers(0, len(p), _BATCH)
             keep = self._plausible(p, q, i, j, voxel)
             if not keep.any():
                 continue
             yaw, scale, t = upright_models(p, q, i[keep], j[keep])
-            # Screen every model on a random share of the pairs, count the best few on all.
+            # Screen every model on a random share of the pairs, count the best few on all,
+            # and keep the one that puts the most probe points on the target's surfaces.
             screen = rng.choice(len(p), min(len(p), _SCREEN_PAIRS), replace=False)
             rough = self._count(p[screen], q[screen], yaw, scale, t, dist)
             top = np.argsort(-rough)[:_SCREEN_KEEP]
             yaw, scale, t = yaw[top], scale[top], t[top]
-            counts = self._count(p, q, yaw, scale, t, dist)
-            k = int(np.argmax(counts))
-            if counts[k] > best_count:
-                best_count, best = int(counts[k]), (float(yaw[k]), float(scale[k]), t[k])
+            # (A wrong model can gather more pairs than the right one: FPFH of a photo cloud
+            # and of a scan agree on few points, and a room repeats its edges.)
+            scores = self._overlap(probe, tree, yaw, scale, t, dist)
+            k = int(np.argmax(scores))
+            if scores[k] > best_score:
+                best_score, best = float(scores[k]), (float(yaw[k]), float(scale[k]), t[k])
         if best is None:
             raise ValueError("no plausible sample")
         # The best sample's own model: a least-squares refit over its inliers, wrong pairs
         # among them, would shrink the scale (regression dilution); ICP refines it next.
         return _matrix(*best)
+
+    @staticmethod
+    def _probe(xyz: F64, near: np.ndarray, rng: np.random.Generator) -> F64:
+        """Up to ``_PROBE`` of the structured source points ``xyz`` that models are scored on,
+        half of them near the photographed object (``near``) when there are enough."""
+        inside, outside = np.flatnonzero(near), np.flatnonzero(~near)
+        half = _PROBE // 2
+        a = rng.choice(inside, min(len(inside), half), replace=False)
+        b = rng.choice(outside, min(len(outside), _PROBE - len(a)), replace=False)
+        return xyz[np.concatenate([a, b])]
+
+    @staticmethod
+    def _overlap(probe: F64, tree: cKDTree, yaw: F64, scale: F64, t: F64, dist: float) -> F64:
+        """Share of the ``probe`` points within ``dist`` of the target (``tree``) under each
+        model (yaw, scale, t)."""
+        c, s = np.cos(yaw), np.sin(yaw)
+        x = scale[:, None] * (c[:, None] * probe[None, :, 0] - s[:, None] * probe[None, :, 1])
+        y = scale[:, None] * (s[:, None] * probe[None, :, 0] + c[:, None] * probe[None, :, 1])
+        z = scale[:, None] * probe[None, :, 2]
+        moved = np.stack([x, y, z], axis=2) + t[:, None, :]
+        d, _ = tree.query(moved.reshape(-1, 3), k=1, distance_upper_bound=dist, workers=2)
+        return np.asarray(np.isfinite(d).reshape(len(yaw), -1).mean(axis=1))
 
     def _correspondences(self, xs: F64, xt: F64, fs: F64, ft: F64) -> tuple[F64, F64]:
         """Source and target points of the feature-space pairs: each source point with its

@@ -1,0 +1,47 @@
+"""The photographed object from the cameras (``hints.source_focus``) and its use in telling an
+alignment from its twins."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fusion.registration.cameras import camera_focus, read_views
+from fusion.registration.challenge import rival_weights, weighted_share
+from fusion.types import CameraView
+from tests.registration.test_upright import _orbit_cameras, _photo_frame
+
+
+def test_the_focus_is_the_point_the_cameras_look_at_in_the_photo_frame(tmp_path: Path) -> None:
+    centre = np.array([1.0, -2.0, 0.8])
+    T_photo_scan = _photo_frame(5)
+    _orbit_cameras(tmp_path / "cameras.json", centre, T_photo_scan)
+    found = camera_focus(read_views(tmp_path / "cameras.json"), share=0.5)
+    assert found is not None
+    focus, radius = found
+    assert np.linalg.norm(focus - T_photo_scan.apply(centre[None])[0]) < 1e-6
+    # the cameras stand 2 m around the centre, 0.7 m above it
+    assert np.isclose(radius, 0.5 * np.hypot(2.0, 0.7) * T_photo_scan.scale)
+
+
+def test_cameras_looking_the_same_way_have_no_focus() -> None:
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    R = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # all looking along +y
+    views = [CameraView(f"{k}.jpg", K, 640, 480, R, -R @ [0.5 * k, 0, 1.5]) for k in range(6)]
+    assert camera_focus(views) is None
+
+
+def test_a_twin_that_misses_the_photographed_object_is_no_rival() -> None:
+    rng = np.random.default_rng(0)
+    room = rng.uniform(-4, 4, (4000, 3))
+    obj = rng.uniform(-0.3, 0.3, (400, 3)) + [2.0, 1.0, 0.0]
+    xyz = np.concatenate([room, obj])
+    focus = (np.array([2.0, 1.0, 0.0]), 1.0)
+    weights = rival_weights(xyz, focus)
+    assert weights.shape == (len(xyz), 2)
+    fits_room_only = np.arange(len(xyz)) < len(room)  # the half-turned room: the object is off
+    assert weighted_share(weights[:, :1], fits_room_only) > 0.85  # by structure alone: a twin
+    assert weighted_share(weights, fits_room_only) < 0.3  # by the object too: none
+    assert weighted_share(weights, np.ones(len(xyz), dtype=bool)) == 1.0
+    assert rival_weights(xyz, None).shape == (len(xyz), 1)
