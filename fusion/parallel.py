@@ -269,10 +269,18 @@ class DaskExecutor:
         self.close()
 
 
-def make_executor(config: ExecutorConfig) -> LocalExecutor | DaskExecutor:
-    """Build the executor a config section asks for."""
+def make_executor(
+    config: ExecutorConfig, preload: tuple[str, ...] | None = None
+) -> LocalExecutor | DaskExecutor:
+    """Build the executor a config section asks for; ``preload``: the modules a local fork
+    server imports once for its workers (default: :class:`LocalExecutor`'s)."""
     if config.type == "dask":
         return DaskExecutor(config.address, config.workers, config.max_in_flight, config.retries)
+    extra = {} if preload is None else {"preload": preload}
     return LocalExecutor(
-        config.workers, config.max_in_flight, config.retries, start_method=config.start_method
+        config.workers,
+        config.max_in_flight,
+        config.retries,
+        start_method=config.start_method,
+        **extra,
     )

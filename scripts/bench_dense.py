@@ -10,13 +10,15 @@ scene → frames → sfm stages, run once into bench_out/dense_demo unless --sfm
   consistency filter (at least 2 agreeing views);
 * the SfM's sparse cloud and the scene generator's stand-in photo cloud.
 
-Each dense method runs in a fresh process (wall time and peak memory of the process and its
-workers; CPU time of all its threads and, for fusion, of its depth-map workers: on a shared
-machine the steadier figure). Every cloud is moved into the truth frame (the SfM clouds by the
-similarity of the SfM camera centres to the true ones) and scored on the target object as ETH3D
-does: accuracy = share of points within 5 cm of the object's box that lie within τ of any true
-surface; completeness = share of the object's camera-visible surface samples within τ of the
-cloud; F-score at τ = 0.25, 0.5, 1 and 2 % of the object's largest side.
+Each dense method runs in a fresh process, ``--repeat`` times with the order alternating
+between rounds so that both meet the same load of a shared machine: the median wall time and
+peak memory of the process and its workers; CPU time of all its threads and, for fusion, of
+its depth-map workers (on a shared machine the steadier figure). Every cloud is moved into
+the truth frame (the SfM clouds by the similarity of the SfM camera centres to the true ones)
+and scored on the target object as ETH3D does: accuracy = share of points within 5 cm of the
+object's box that lie within τ of any true surface; completeness = share of the object's
+camera-visible surface samples within τ of the cloud; F-score at τ = 0.25, 0.5, 1 and 2 % of
+the object's largest side.
 
 fountain-P11 (`--set fountain`; ../shared/data/sfm_strecha_fountain_P11, 11 photos 3072×2048
 with metric ground-truth cameras; skipped when the folder is absent): fusion's SfM with its
@@ -29,6 +31,7 @@ diagonal of its 1st..99th percentile box), and the other way round.
 
 Usage: .venv/bin/python scripts/bench_dense.py [--set demo fountain] [--sfm-run DIR]
        [--out bench_out/bench_dense.json] [--methods fusion sgbm sparse standin]
+       [--options JSON] [--repeat N]
 """
 
 from __future__ import annotations
@@ -182,21 +185,45 @@ def _row(name: str, res: dict[str, Any], ev: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
+def _timed_runs(args: argparse.Namespace, sfm: Path, work: Path) -> dict[str, list[dict[str, Any]]]:
+    """Each dense method (fusion, sgbm) run ``--repeat`` times in fresh processes, the order
+    alternating between rounds (fusion first, then the peer first, ...), so that both meet
+    the same load of a shared machine."""
+    timed = [m for m in args.methods if m in ("fusion", "sgbm")]
+    runs: dict[str, list[dict[str, Any]]] = {m: [] for m in timed}
+    for r in range(args.repeat):
+        for m in timed if r % 2 == 0 else timed[::-1]:
+            out = work / m
+            shutil.rmtree(out, ignore_errors=True)  # no cached depth maps: time all the work
+            code = (_FUSION if m == "fusion" else _SGBM).format(
+                sfm=str(sfm), out=str(out), scripts=str(REPO / "scripts"), options=args.options
+            )
+            runs[m].append(run_measured(code))
+    return runs
+
+
+def _median_run(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The last run's result with the median wall and CPU time over the rounds (each round's
+    wall time kept in ``wall_s_rounds``)."""
+    res = dict(runs[-1])
+    res["wall_s_rounds"] = [r["wall_s"] for r in runs]
+    res["wall_s"] = float(np.median(res["wall_s_rounds"]))
+    res["cpu_s"] = float(np.median([r["cpu_s"] for r in runs]))
+    res["peak_rss_mb"] = max(r["peak_rss_mb"] for r in runs)
+    return res
+
+
 def demo(args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """The synthetic demo scene: every method scored against the true surfaces."""
     run = args.sfm_run.resolve()
     sfm = demo_sfm(run)
     T = truth_transform(run, sfm)
     truth = Truth(run)
+    timed = _timed_runs(args, sfm, work)
     rows, raw = [], {}
     for m in args.methods:
-        if m in ("fusion", "sgbm"):
-            out = work / m
-            shutil.rmtree(out, ignore_errors=True)  # no cached depth maps: time all the work
-            code = (_FUSION if m == "fusion" else _SGBM).format(
-                sfm=str(sfm), out=str(out), scripts=str(REPO / "scripts"), options={}
-            )
-            res = run_measured(code)
+        if m in timed:
+            res = _median_run(timed[m])
             xyz = T.apply(read_cloud(res["cloud"]).xyz)
         elif m == "sparse":
             cloud = read_cloud(sfm / "photo_cloud.ply")
@@ -229,6 +256,13 @@ def demo(args: argparse.Namespace, work: Path) -> dict[str, Any]:
         f"object's surface {truth.visible_share:.2f}"
     )
     print_table(rows, cols)
+    if "fusion" in timed and "sgbm" in timed:
+        f, g = raw["fusion"]["run"]["wall_s_rounds"], raw["sgbm"]["run"]["wall_s_rounds"]
+        ratios = [a / b for a, b in zip(f, g)]
+        print(
+            f"wall time fusion / SGBM peer: {np.median(f) / np.median(g):.2f} (medians of "
+            f"{len(f)} rounds); per round {', '.join(f'{x:.2f}' for x in ratios)}"
+        )
     return {"taus_m": truth.taus, "rows": rows, "raw": raw}
 
 
@@ -372,6 +406,19 @@ def main() -> None:
     ap.add_argument("--sfm-run", type=Path, default=REPO / "bench_out" / "dense_demo")
     ap.add_argument("--out", type=Path, default=REPO / "bench_out" / "bench_dense.json")
     ap.add_argument("--methods", nargs="+", default=["fusion", "sgbm", "sparse", "standin"])
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="rounds of the timed methods (fusion, sgbm), alternating their order; the table "
+        "gives the median time",
+    )
+    ap.add_argument(
+        "--options",
+        type=json.loads,
+        default={},
+        help="dense options of the fusion run on the demo, as JSON (e.g. '{\"refine_steps\": 2}')",
+    )
     args = ap.parse_args()
     work = REPO / "bench_out" / "dense_work"
     results: dict[str, Any] = {}

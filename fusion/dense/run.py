@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,7 @@ from fusion.dense.views import (
     select_sources,
 )
 from fusion.io import write_cloud
-from fusion.parallel import LocalExecutor, make_executor
+from fusion.parallel import Executor, LocalExecutor, make_executor
 from fusion.progress import track
 from fusion.types import F64, Cloud
 
@@ -142,26 +142,66 @@ def compute_depth(task: DepthTask) -> dict[str, Any]:
     }
 
 
-def prepare_images(
-    scene: SfmScene, options: DenseOptions, folder: Path, progress: bool = True
-) -> list[PreparedView]:
-    """Undistort and resize every view's image into ``folder`` (PNG, written atomically)."""
+@dataclass
+class _PrepareJob:
+    """One view's undistortion and resizing (picklable: runs in a worker)."""
+
+    source: Path
+    K: F64
+    distortion: F64
+    size: tuple[int, int]
+    out: Path
+    R_cam_world: F64
+    t_cam_world: F64
+    single_thread: bool = False
+
+
+def _prepare_one(job: _PrepareJob) -> PreparedView:
     from fusion.atomic import atomic_path
 
+    if job.single_thread:
+        cv2.setNumThreads(1)
+    rgb, K = undistort_resize(read_image(job.source), job.K, job.distortion, job.size)
+    with atomic_path(job.out) as tmp:
+        if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
+            raise OSError(f"cannot write {tmp}")
+    return PreparedView(job.out, K, job.R_cam_world, job.t_cam_world)
+
+
+def prepare_images(
+    scene: SfmScene,
+    options: DenseOptions,
+    folder: Path,
+    progress: bool = True,
+    executor: Executor | None = None,
+) -> list[PreparedView]:
+    """Undistort and resize every view's image into ``folder`` (PNG, written atomically); one
+    task per view through ``executor`` when given, else one after the other here."""
     folder.mkdir(parents=True, exist_ok=True)
-    out = []
-    views = track(scene.views, desc="undistort", unit="img") if progress else scene.views
-    for i, view in enumerate(views):
+    jobs = []
+    for i, view in enumerate(scene.views):
         size = dense_size(view.width, view.height, options.max_image_size, options.downscale)
-        rgb, K = undistort_resize(
-            read_image(scene.image_path(i)), view.K, scene.distortion[i], size
+        out = folder / f"{i:05d}.png"
+        jobs.append(
+            _PrepareJob(
+                scene.image_path(i),
+                view.K,
+                scene.distortion[i],
+                size,
+                out,
+                view.R_cam_world,
+                view.t_cam_world,
+                single_thread=executor is not None,
+            )
         )
-        path = folder / f"{i:05d}.png"
-        with atomic_path(path) as tmp:
-            if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
-                raise OSError(f"cannot write {tmp}")
-        out.append(PreparedView(path, K, view.R_cam_world, view.t_cam_world))
-    return out
+    results: Iterable[PreparedView] = (
+        executor.map(_prepare_one, jobs, describe=lambda j: f"undistortion of {j.source}")
+        if executor is not None
+        else map(_prepare_one, jobs)
+    )
+    if progress:
+        results = track(results, desc="undistort", total=len(jobs), unit="img")
+    return list(results)
 
 
 def plan_tasks(
@@ -204,10 +244,25 @@ def _file_digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
 
 
+def dense_executor(config: ExecutorConfig) -> tuple[Executor, bool]:
+    """The executor of the per-image work and whether it runs tasks in other processes (then
+    each task runs OpenCV single-threaded). One local worker computes in this process."""
+    if config.type == "local" and config.start_method == "auto":
+        # Workers run OpenCV, whose thread pool does not survive a fork of a process that
+        # has used it (the child can hang): start them from a fork server instead, which
+        # imports the stereo code once for all of them.
+        config = config.model_copy(update={"start_method": "forkserver"})
+    parallel = config.type == "dask" or config.workers > 1
+    if not parallel:
+        return LocalExecutor(0), False
+    return make_executor(config, preload=("numpy", "cv2", "fusion.dense.run")), True
+
+
 def compute_depth_maps(
-    tasks: Sequence[DepthTask], executor: ExecutorConfig, progress: bool
+    tasks: Sequence[DepthTask], ex: Executor, parallel: bool, progress: bool
 ) -> list[dict[str, Any]]:
-    """Run the tasks whose cached map is missing or stale; stats of every task."""
+    """Run the tasks whose cached map is missing or stale through ``ex`` (``parallel``: in
+    other processes); stats of every task."""
     stats: dict[int, dict[str, Any]] = {}
     pending = []
     for t in tasks[:1]:
@@ -219,22 +274,12 @@ def compute_depth_maps(
         else:
             pending.append(t)
     log.info("dense: %d depth maps to compute, %d cached", len(pending), len(stats))
-    if executor.type == "local" and executor.start_method == "auto":
-        # Workers run OpenCV, whose thread pool does not survive a fork of a process that
-        # has used it (the child can hang): start them from a fork server instead.
-        executor = executor.model_copy(update={"start_method": "forkserver"})
-    parallel = executor.type == "dask" or executor.workers > 1
-    # One local worker: the maps are computed in this process (no worker to start).
-    ex = make_executor(executor) if parallel else LocalExecutor(0)
     for t in pending:
         t.single_thread = parallel
-    try:
-        results = ex.map(compute_depth, pending, describe=lambda t: f"depth map of {t.name}")
-        it = track(results, desc="depth maps", total=len(pending), unit="img")
-        for t, s in zip(pending, it if progress else results):
-            stats[t.index] = s
-    finally:
-        ex.close()
+    results = ex.map(compute_depth, pending, describe=lambda t: f"depth map of {t.name}")
+    it = track(results, desc="depth maps", total=len(pending), unit="img")
+    for t, s in zip(pending, it if progress else results):
+        stats[t.index] = s
     return [stats[t.index] for t in tasks]
 
 
@@ -325,13 +370,19 @@ def _run_cpu(
     progress: bool,
     timings: dict[str, float],
 ) -> tuple[Cloud, list[dict[str, Any]]]:
-    t = time.perf_counter()
-    prepared = prepare_images(scene, opts, depth_dir / "images", progress)
-    tasks, choices = plan_tasks(scene, prepared, opts, depth_dir)
-    timings["prepare"] = time.perf_counter() - t
-    t = time.perf_counter()
-    stats = compute_depth_maps(tasks, executor or ExecutorConfig(), progress)
-    timings["depth_maps"] = time.perf_counter() - t
+    ex, parallel = dense_executor(executor or ExecutorConfig())
+    try:
+        t = time.perf_counter()
+        prepared = prepare_images(
+            scene, opts, depth_dir / "images", progress, ex if parallel else None
+        )
+        tasks, choices = plan_tasks(scene, prepared, opts, depth_dir)
+        timings["prepare"] = time.perf_counter() - t
+        t = time.perf_counter()
+        stats = compute_depth_maps(tasks, ex, parallel, progress)
+        timings["depth_maps"] = time.perf_counter() - t
+    finally:
+        ex.close()
     t = time.perf_counter()
     views = _fusion_views(scene, prepared, tasks, opts.max_cost)
     neighbours = [list(c.sources) for c in choices]

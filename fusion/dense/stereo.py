@@ -113,31 +113,38 @@ class _NccRef:
         self.mean = cv2.boxFilter(grey, -1, self.ksize)
         var = cv2.boxFilter(grey * grey, -1, self.ksize) - self.mean * self.mean
         self.inv_std = (1.0 / (np.sqrt(np.maximum(var, 0.0)) + np.float32(_EPS))).astype(np.float32)
+        self._buf = [np.empty(grey.shape, np.float32) for _ in range(4)]
+        self._mask = np.empty(grey.shape, np.uint8)
 
     def cost(self, warped: F32, inside: np.ndarray) -> F32:
         """1 − NCC of each pixel's window with the warped source ``warped`` (H, W); windows
         not wholly ``inside`` (H, W) uint8, non-zero where the warped pixel lies inside the
         source image) cost 2.
 
-        Written with in-place operations on contiguous float32 arrays: this runs once per
-        hypothesis and source view, and temporaries would cost as much as the arithmetic."""
+        This runs once per hypothesis and source view: it works in place in buffers of its
+        own (allocating and faulting in fresh arrays would cost as much as the arithmetic),
+        so the array returned is overwritten by the next call."""
         k = self.ksize
-        mean = cv2.boxFilter(warped, -1, k)
-        sq = cv2.boxFilter(cv2.multiply(warped, warped), -1, k)
-        cov = cv2.boxFilter(cv2.multiply(warped, self.grey), -1, k)
-        t = np.multiply(mean, mean)
+        mean, sq, cov, t = self._buf
+        cv2.boxFilter(warped, -1, k, dst=mean)
+        cv2.multiply(warped, warped, dst=t)
+        cv2.boxFilter(t, -1, k, dst=sq)
+        cv2.multiply(warped, self.grey, dst=t)
+        cv2.boxFilter(t, -1, k, dst=cov)
+        np.multiply(mean, mean, out=t)
         np.subtract(sq, t, out=sq)  # the window's variance
         np.maximum(sq, 0.0, out=sq)
         np.sqrt(sq, out=sq)
         np.add(sq, np.float32(_EPS), out=sq)
         np.multiply(mean, self.mean, out=t)
         np.subtract(cov, t, out=cov)
-        cov *= self.inv_std
+        np.multiply(cov, self.inv_std, out=cov)
         np.divide(cov, sq, out=cov)  # NCC
         np.subtract(np.float32(1.0), cov, out=cov)
         # OpenCV's box filter keeps running sums, so samples outside the source are masked
         # here rather than set to NaN (a NaN would spread along the whole row).
-        cov[cv2.erode(inside, self.kernel) == 0] = _INVALID
+        cv2.erode(inside, self.kernel, dst=self._mask)
+        cov[self._mask == 0] = _INVALID
         return cov
 
 
@@ -284,24 +291,32 @@ class _DepthWarp:
                 a[~valid] = 0.0
         return _DepthWarp(src, A, [float(x) for x in src.K @ t])
 
-    def warp(self, rho: F32) -> tuple[F32, np.ndarray]:
+    def warp(self, rho: F32, buf: list[F32]) -> tuple[F32, np.ndarray]:
         """Source intensities (H, W) at each reference pixel's point at inverse depth ``rho``,
-        and where that point is in front of the source and inside its image (uint8 0/1)."""
+        and where that point is in front of the source and inside its image (uint8 0/1).
+        Computed in the four (H, W) float32 arrays ``buf`` (the intensities are one)."""
         A, b = self.A, self.b
-        den = cv2.scaleAdd(rho, b[2], A[2])  # the point's depth in the source, times ρ
-        front = den > 0
+        den, mx, my, warped = buf
+        cv2.scaleAdd(rho, b[2], A[2], dst=den)  # the point's depth in the source, times ρ
+        inside = den > 0
         np.maximum(den, np.float32(1e-12), out=den)
-        inv = np.reciprocal(den, out=den)
-        mx = cv2.scaleAdd(rho, b[0], A[0])
-        mx *= inv
-        my = cv2.scaleAdd(rho, b[1], A[1])
-        my *= inv
+        np.reciprocal(den, out=den)
+        cv2.scaleAdd(rho, b[0], A[0], dst=mx)
+        np.multiply(mx, den, out=mx)
+        cv2.scaleAdd(rho, b[1], A[1], dst=my)
+        np.multiply(my, den, out=my)
         h, w = self.src.grey.shape
-        front &= (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
-        warped = cv2.remap(
-            self.src.grey, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        inside &= (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
+        cv2.remap(
+            self.src.grey,
+            mx,
+            my,
+            cv2.INTER_LINEAR,
+            dst=warped,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
         )
-        return warped, front.view(np.uint8)
+        return warped, inside.view(np.uint8)
 
 
 def refine_depth(
@@ -322,11 +337,12 @@ def refine_depth(
     wta = _Argmin(shape)
     k = min(params.best_k, len(sources))
     n = params.refine_steps
+    buf = [np.empty(shape, np.float32) for _ in range(4)]
     for j in range(-n, n + 1):
         rho = np.maximum(cv2.scaleAdd(step, float(j), inv0), np.float32(1e-9))
         agg = _BestK(shape, k)
         for wp in warps:
-            agg.add(ncc.cost(*wp.warp(rho)))
+            agg.add(ncc.cost(*wp.warp(rho, buf)))
         wta.add(agg.mean())
     inv = inv0 + ((wta.index - n) + wta.offset()) * np.float32(step_inv)
     ok = valid & (inv > 0)
