@@ -87,8 +87,10 @@ from fusion.dense import DenseOptions, run_dense
 opts = DenseOptions.model_validate({options!r})
 c0 = _cpu()
 r = run_dense({sfm!r}, {out!r}, opts, executor=ExecutorConfig(workers=2), progress=False)
-# CPU time: this process's and each depth map's in its worker.
-cpu = _cpu() - c0 + sum(s.get('cpu_s', 0.0) for s in r.summary['per_image'])
+# CPU time: this process's, and that of each undistortion and depth map in its worker (two
+# workers: none of them ran here); the workers' start-up is not counted.
+cpu = (_cpu() - c0 + sum(s.get('cpu_s', 0.0) for s in r.summary['per_image'])
+       + r.summary['timings_s']['prepare_cpu'])
 result.update(points=r.summary['points'], time_s=r.summary['time_s'], cloud=str(r.cloud),
               cpu_s=cpu)
 """

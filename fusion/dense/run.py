@@ -156,16 +156,18 @@ class _PrepareJob:
     single_thread: bool = False
 
 
-def _prepare_one(job: _PrepareJob) -> PreparedView:
+def _prepare_one(job: _PrepareJob) -> tuple[PreparedView, float]:
+    """The prepared view and the CPU seconds it took."""
     from fusion.atomic import atomic_path
 
+    c0 = time.process_time()
     if job.single_thread:
         cv2.setNumThreads(1)
     rgb, K = undistort_resize(read_image(job.source), job.K, job.distortion, job.size)
     with atomic_path(job.out) as tmp:
         if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
             raise OSError(f"cannot write {tmp}")
-    return PreparedView(job.out, K, job.R_cam_world, job.t_cam_world)
+    return PreparedView(job.out, K, job.R_cam_world, job.t_cam_world), time.process_time() - c0
 
 
 def prepare_images(
@@ -177,6 +179,17 @@ def prepare_images(
 ) -> list[PreparedView]:
     """Undistort and resize every view's image into ``folder`` (PNG, written atomically); one
     task per view through ``executor`` when given, else one after the other here."""
+    return _prepare(scene, options, folder, progress, executor)[0]
+
+
+def _prepare(
+    scene: SfmScene,
+    options: DenseOptions,
+    folder: Path,
+    progress: bool,
+    executor: Executor | None,
+) -> tuple[list[PreparedView], float]:
+    """:func:`prepare_images` and the CPU seconds its tasks took."""
     folder.mkdir(parents=True, exist_ok=True)
     jobs = []
     for i, view in enumerate(scene.views):
@@ -194,14 +207,15 @@ def prepare_images(
                 single_thread=executor is not None,
             )
         )
-    results: Iterable[PreparedView] = (
+    results: Iterable[tuple[PreparedView, float]] = (
         executor.map(_prepare_one, jobs, describe=lambda j: f"undistortion of {j.source}")
         if executor is not None
         else map(_prepare_one, jobs)
     )
     if progress:
         results = track(results, desc="undistort", total=len(jobs), unit="img")
-    return list(results)
+    done = list(results)
+    return [v for v, _ in done], sum(c for _, c in done)
 
 
 def plan_tasks(
@@ -373,7 +387,7 @@ def _run_cpu(
     ex, parallel = dense_executor(executor or ExecutorConfig())
     try:
         t = time.perf_counter()
-        prepared = prepare_images(
+        prepared, timings["prepare_cpu"] = _prepare(
             scene, opts, depth_dir / "images", progress, ex if parallel else None
         )
         tasks, choices = plan_tasks(scene, prepared, opts, depth_dir)
