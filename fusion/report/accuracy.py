@@ -149,10 +149,20 @@ def sigma_table(stage: str, reg: dict[str, Any]) -> Table | None:
     )
 
 
+def _located_by(sides: dict[str, str], dim: str) -> str:
+    """How the two ends of a dimension were found (the metrics' ``sides``): e.g. "face, edge";
+    a height runs from the floor plane."""
+    if dim == "height":
+        return f"floor, {sides.get('top', '?')}"
+    return f"{sides.get(dim + '+', '?')}, {sides.get(dim + '-', '?')}"
+
+
 def size_tables(stage: str, cloud: str, m: dict[str, Any]) -> list[Table]:
-    """One table per measured object: length, width, height against the truth."""
+    """One table per measured object: length, width, height against the truth, and (where the
+    metrics say) how each dimension's two ends were located."""
     out = []
     for obj in m.get("objects") or []:
+        sides = obj.get("sides")
         rows = [
             [
                 dim,
@@ -160,15 +170,17 @@ def size_tables(stage: str, cloud: str, m: dict[str, Any]) -> list[Table]:
                 fmt.metres(r["true"]),
                 fmt.length_m(r["abs_diff"], signed=True),
                 fmt.pct(r["pct_diff"], 2, signed=True),
+                *([_located_by(sides, dim)] if isinstance(sides, dict) else []),
             ]
             for dim, r in zip(("length", "width", "height"), obj["sizes"], strict=True)
         ]
         how = f", {obj['segmented']}" if "segmented" in obj else ""
+        header = ["dimension", "measured", "true", "difference", "difference (%)"]
         out.append(
             Table(
                 f"Size of the {obj['name']} on {cloud} ({fmt.count(obj.get('points'))} "
                 f"points{how}; stage {stage})",
-                ["dimension", "measured", "true", "difference", "difference (%)"],
+                header + (["ends located by"] if isinstance(sides, dict) else []),
                 rows,
             )
         )
