@@ -117,12 +117,18 @@ def _truth_frame(truth: Any, alignment: Path | None) -> Any:
     return T_aligned @ T
 
 
+CROP_BOUNDS_M = 0.03
+"""Points this close to a crop's sides or top are the crop's surroundings (see
+:func:`_object_crops`)."""
+
+
 def _object_crops(
     cloud_path: Path, objects: list[dict[str, Any]], T_local_cloud: Any, margin_m: float
-) -> list[np.ndarray]:
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each object, the (K, 3) points of the cloud (every point: LAS/LAZ streamed by
     chunks) within ``margin_m`` of its true box horizontally, from 0.2 m below its base to
-    ``margin_m`` above its top."""
+    ``margin_m`` above its top, and a (K,) mask of those within :data:`CROP_BOUNDS_M` of the
+    crop's sides or top (a wall or a neighbour the crop cuts; the object lies inside)."""
     from fusion.io import read_cloud
     from fusion.io.las import iter_las_chunks
 
@@ -145,12 +151,21 @@ def _object_crops(
         corners_cloud = T_local_cloud.inverse().apply(corners_local)
         boxes.append((axes, centre, lo, hi, corners_cloud.min(axis=0), corners_cloud.max(axis=0)))
     parts: list[list[np.ndarray]] = [[] for _ in objects]
+    bounds: list[list[np.ndarray]] = [[] for _ in objects]
     for xyz in chunks:
         for k, (axes, centre, lo, hi, c_lo, c_hi) in enumerate(boxes):
             cand = xyz[np.all((xyz >= c_lo) & (xyz <= c_hi), axis=1)]
             rel = (T_local_cloud.apply(cand) - centre) @ axes
-            parts[k].append(cand[np.all((rel >= lo) & (rel <= hi), axis=1)])
-    return [np.concatenate(p) if p else np.empty((0, 3)) for p in parts]
+            inside = np.all((rel >= lo) & (rel <= hi), axis=1)
+            rel = rel[inside]
+            near = np.any(rel[:, :2] <= lo[:2] + CROP_BOUNDS_M, axis=1)
+            near |= np.any(rel >= hi - CROP_BOUNDS_M, axis=1)
+            parts[k].append(cand[inside])
+            bounds[k].append(near)
+    return [
+        (np.concatenate(p), np.concatenate(b)) if p else (np.empty((0, 3)), np.empty(0, bool))
+        for p, b in zip(parts, bounds, strict=True)
+    ]
 
 
 def _objects_in_place(
@@ -169,13 +184,14 @@ def _objects_in_place(
     crops = _object_crops(cloud_path, objects, _truth_frame(truth, alignment).inverse(), margin_m)
     rows = []
     rng = np.random.default_rng(seed)
-    for obj, xyz in zip(objects, crops, strict=True):
+    for obj, (xyz, at_bounds) in zip(objects, crops, strict=True):
         if len(xyz) < 50:
             continue
         if len(xyz) > OBJECT_SAMPLE:
-            xyz = xyz[np.sort(rng.choice(len(xyz), OBJECT_SAMPLE, replace=False))]
+            pick = np.sort(rng.choice(len(xyz), OBJECT_SAMPLE, replace=False))
+            xyz, at_bounds = xyz[pick], at_bounds[pick]
         try:
-            seg = standing_object(xyz)
+            seg = standing_object(xyz, background=at_bounds)
         except ValueError:
             continue
         true = [obj["size"]["length"], obj["size"]["width"], obj["size"]["height"]]

@@ -267,9 +267,12 @@ def outer_side(
     return edge, "edge"
 
 
-def _largest_component(q: F64, cell_m: float) -> NDArray[np.bool_]:
+def _largest_component(
+    q: F64, cell_m: float, background: NDArray[np.bool_] | None = None
+) -> NDArray[np.bool_]:
     """The points of ``q`` in the largest group of occupied ``cell_m`` cells connected through
-    faces, edges or corners."""
+    faces, edges or corners; groups holding a ``background`` point are passed over unless
+    every group does."""
     from scipy import ndimage
 
     cells = np.floor((q - q.min(axis=0)) / cell_m).astype(np.int64)
@@ -277,8 +280,13 @@ def _largest_component(q: F64, cell_m: float) -> NDArray[np.bool_]:
     grid[tuple(cells.T)] = True
     labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
     point_label = labels[tuple(cells.T)]
-    largest = int(np.argmax(np.bincount(point_label)[1:])) + 1 if n else 0
-    return np.asarray(point_label == largest)
+    sizes = np.bincount(point_label, minlength=n + 1).astype(np.float64)
+    sizes[0] = -1.0
+    if background is not None and background.any():
+        touched = np.unique(point_label[background])
+        if len(touched) < n:
+            sizes[touched] = -1.0
+    return np.asarray(point_label == int(np.argmax(sizes)))
 
 
 def standing_object(
@@ -287,16 +295,20 @@ def standing_object(
     floor_tol_m: float = 0.02,
     cell_m: float = 0.05,
     fit: FaceFit | None = None,
+    background: ArrayLike | None = None,
 ) -> StandingObject:
     """Segment and measure the object of a clipped cloud (an object and some floor around it).
 
     The floor is the support plane (:func:`floor_height` of the horizontal surface points);
     the object is the largest group of points more than ``floor_tol_m`` above it connected
-    through occupied cells of ``cell_m``; its yaw is that of its smallest footprint box. Each
-    of its four sides and its top is then located by :func:`outer_side` on the points that lie
-    on a surface (strays floating off one removed, see :class:`FaceFit`): a face seen by the
-    points gives its median, an unseen or rounded side its outermost well-populated points. The
-    height runs from the floor plane, so the slab hidden in the floor tolerance is not lost.
+    through occupied cells of ``cell_m`` — but for groups holding a ``background`` point ((N,)
+    bool, e.g. the points at the bounds of a crop around the object: a wall or a neighbour the
+    crop cut, never the object wholly inside it) unless every group holds one; its yaw is
+    that of its smallest footprint box. Each of its four sides and its top is then located by
+    :func:`outer_side` on the points that lie on a surface (strays floating off one removed,
+    see :class:`FaceFit`): a face seen by the points gives its median, a rounded side its fitted
+    apex, an unseen side its outermost well-populated points. The height runs from the floor
+    plane, so the slab hidden in the floor tolerance is not lost.
 
     Raises:
         ValueError: no floor, or fewer than 3 points above it.
@@ -312,7 +324,8 @@ def standing_object(
     if len(above) < 3:
         raise ValueError("fewer than 3 points above the floor: no standing object")
     mask = np.zeros(len(p), dtype=bool)
-    mask[above[_largest_component(p[above], cell_m)]] = True
+    bg = None if background is None else np.asarray(background, dtype=bool)[above]
+    mask[above[_largest_component(p[above], cell_m, bg)]] = True
     yaw_deg = oriented_box(p[mask], trim=0.001).yaw_deg
     keep = mask & surface
     q, n = p[keep], normals[keep]

@@ -170,6 +170,26 @@ def test_a_crate_on_a_voxel_grid() -> None:
     _assert_sizes(cloud, size)
 
 
+def test_a_bench_beside_a_wall_the_crop_cuts() -> None:
+    # The wall 20 cm behind the seat holds more points in the crop than the bench; the crop's
+    # bounds (its sides and top, 0.3 m around the true box) cut the wall, never the bench.
+    rng = np.random.default_rng(11)
+    size = np.array([1.5, 0.4, 0.45])
+    bench = _bench(rng, *size)
+    n = 20_000
+    wall = np.column_stack(
+        [rng.uniform(-1.05, 1.05, n), np.full(n, -0.4), rng.uniform(0.0, 0.75, n)]
+    )
+    wall[:, 1] += rng.normal(0.0, NOISE_M, n)
+    floor = _floor(rng, (1.05, 0.5), size[:2] / 2)
+    local = np.vstack([floor[floor[:, 1] > -0.4], bench, wall])
+    at_bounds = np.any(np.abs(local[:, :2]) >= [1.02, 0.47], axis=1) | (local[:, 2] >= 0.72)
+    cloud = _place(local, 20.0, (3.0, 4.0, 100.0))
+    assert not np.allclose(standing_object(cloud).box.extents, size, rtol=0.05)  # the wall
+    seg = standing_object(cloud, background=at_bounds)
+    np.testing.assert_allclose(seg.box.extents, size, rtol=0.005)
+
+
 def test_the_floor_is_the_support_plane_under_a_large_top() -> None:
     # A 6 m plinth's top holds ten times the points of the floor still visible around it.
     rng = np.random.default_rng(8)
