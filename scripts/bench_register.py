@@ -363,15 +363,15 @@ def interiors_main(args: argparse.Namespace) -> None:
         p = make_interior_pair(  # type: ignore[arg-type]
             kind, rng, target_points=args.interior_target_points, source_points=20_000
         )
-        if not args.first <= i < args.last:  # drawn all the same: the same pairs in any range
-            continue
+        if not args.first <= i < args.last or (args.only and i not in args.only):
+            continue  # drawn all the same: the same pairs in any range or selection
         f = pair_dir / f"interior_{i:03d}.npz"
         np.savez(f, source=p.source, target=p.target, T=p.T_target_source.matrix, size=p.size)
         meta = {"pair": i, "kind": kind, "degenerate": p.degenerate, "overlap": p.overlap}
         meta |= {"scale": p.T_target_source.scale, "source_points": len(p.source)}
-        methods = (
-            ["fusion_default", *PEERS, "open3d_baseline"] if i < args.peers else ["fusion_default"]
-        )
+        methods = ["fusion_default"]
+        if i < args.peers and args.methods == "all":
+            methods += [*PEERS, "open3d_baseline"]
         rec = {**meta, **run_worker(f, methods)}
         records.append(rec)
         d = rec["fusion_default"]
@@ -465,6 +465,18 @@ def main() -> None:
         "--interior-target-points", type=int, default=60_000, help="points per interior target"
     )
     ap.add_argument("--first", type=int, default=0, help="first interior pair to run")
+    ap.add_argument(
+        "--only",
+        type=lambda v: {int(x) for x in v.split(",")},
+        default=set(),
+        help="run only these interior pairs (comma-separated indices, e.g. 4,10,13)",
+    )
+    ap.add_argument(
+        "--methods",
+        choices=["all", "fusion"],
+        default="all",
+        help="interiors: every method, or fusion alone (to iterate on it)",
+    )
     ap.add_argument("--last", type=int, default=10**9, help="interior pairs from --first to this")
     ap.add_argument("--probreg", type=int, default=6, help="pairs that also run probreg CPD (slow)")
     ap.add_argument("--density", type=int, default=12, help="density-sweep pairs (0.1–10)")

@@ -187,9 +187,10 @@ class ChecksConfig(StrictModel):
     """Largest inlier RMSE, in fine resolutions."""
     scale_range: tuple[float, float] = (1e-3, 1e3)
     """Plausible range of the scale (target units per source unit)."""
-    restarts: int = Field(default=2, ge=0)
+    restarts: int = Field(default=30, ge=0)
     """The first fine step is restarted from this many distinct coarse runner-ups (> 10° or
-    > 10 % in scale from the winner); the best fitness wins and finishes the chain."""
+    > 10 % in scale from the winner; with `ransac_fpfh`'s axis candidates there are up to 24
+    more than its `alternatives`); the best fitness wins and finishes the chain."""
     restart_points: int = Field(default=1000, gt=10)
     """Source points the restarts use (a random subset)."""
     restart_screen: float = Field(default=0.7, ge=0, le=1)

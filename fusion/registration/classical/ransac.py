@@ -24,16 +24,20 @@ from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
+from scipy.spatial.transform import Rotation
 
 from fusion.registration.base import RegistratorConfig, register_registrator
 from fusion.registration.preprocess import (
     Features,
+    estimate_normals,
     fpfh_features,
+    median_spacing,
     robust_radius,
     subsample,
     voxel_downsample,
 )
 from fusion.registration.template import BaseRegistrator, Estimate, Job
+from fusion.sfm.gravity import rotation_onto
 from fusion.types import F64, Sim3
 
 log = logging.getLogger(__name__)
@@ -102,6 +106,16 @@ class RansacFpfhConfig(_FeatureConfig):
     """Prune samples whose edge lengths differ by more than this ratio (scale-aware)."""
     mutual_filter: bool = True
     """Keep only mutual nearest neighbours in feature space."""
+    axis_candidates: bool = True
+    """When no hypothesis reaches `accept_fitness`, also match with the source turned so that
+    each of its three dominant surface-normal axes, either way, lies along the target's
+    (the target axis nearest z), by the 2-point RANSAC over yaw, scale and translation of
+    `upright_fpfh`: a room's walls and floor fix its turn up to these six, and two right
+    feature pairs then make a right sample where a general similarity needs three (among
+    FPFH pairs on walls and boxes only 1–5 % are right, too few for 3-point samples). The
+    best of each turn joins the candidates and the runner-ups the restarts choose from."""
+    axis_iterations: int = Field(default=20_000, gt=0)
+    """Two-point samples per scale hypothesis and turn of the axis candidates."""
 
 
 class FgrFpfhConfig(_FeatureConfig):
@@ -147,6 +161,7 @@ class _Search:
     r_t: float
     seed: int
     cache: dict[float, Features] = field(default_factory=dict)
+    targets: dict[tuple[float, int], Features] = field(default_factory=dict)
     tried: list[dict[str, object]] = field(default_factory=list)
 
 
@@ -207,7 +222,18 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
             screened = [(0.5 * f, T) for f, T in screened]
         final = self._pass(search, order, cfg.voxel_fraction, "final", 1000)
         candidates = [(f, T @ T0) for f, T in final]
-        return self._estimate(search, candidates, screened, T0)
+        accept = cfg.accept_fitness if cfg.accept_fitness is not None else math.inf
+        extra: list[tuple[float, Sim3]] = []
+        if not any(f >= accept for f, _ in final):
+            extra = [(f, T @ T0) for f, T in self._more_candidates(search, order)]
+        return self._estimate(search, candidates + extra, screened, T0, len(extra))
+
+    def _more_candidates(
+        self, search: _Search, order: list[tuple[int, float]]
+    ) -> list[tuple[float, Sim3]]:
+        """Candidates of a second kind, tried when no hypothesis of ``order`` was accepted
+        (none here); (fitness, T mapping the init-mapped source) each."""
+        return []
 
     def _pass(
         self,
@@ -239,9 +265,11 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         candidates: list[tuple[float, Sim3]],
         screened: list[tuple[float, Sim3]],
         T0: Sim3,
+        extra: int = 0,
     ) -> Estimate:
-        """The best candidate with the distinct runner-ups as alternatives (or the start,
-        not converged, when no hypothesis gave a transform)."""
+        """The best candidate with the distinct runner-ups as alternatives, ``extra`` more of
+        them than ``alternatives`` (one per candidate of a second kind), or the start, not
+        converged, when no hypothesis gave a transform."""
         diagnostics: dict[str, object] = {
             "hypotheses": search.tried,
             "r_source": search.r_s,
@@ -250,7 +278,7 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         if not candidates:
             return Estimate(T0, False, len(search.tried), diagnostics, (0.0, float("inf")))
         fitness, T = max(candidates, key=lambda c: c[0])
-        alternatives = _alternatives(candidates + screened, T, self.cfg.alternatives)
+        alternatives = _alternatives(candidates + screened, T, self.cfg.alternatives + extra)
         log.debug("coarse: best fitness %.3f, scale %.4g", fitness, T.scale)
         diagnostics["rival"] = alternatives[0] if alternatives else None
         diagnostics["alternatives"] = alternatives
@@ -260,49 +288,79 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         self, search: _Search, s: float, voxel_fraction: float, seed: int
     ) -> tuple[float | None, Sim3 | None, dict[str, object]]:
         """Match features of the source scaled by ``s`` at a voxel of ``voxel_fraction × r_s × s``;
-        returns (fitness, T mapping the init-mapped source into the target, record).
-
-        The source's features do not depend on ``s``: voxels, normal and feature radii all
-        scale with it, so the voxelised source is ``s ×`` the unscaled one and FPFH (angles)
-        is unchanged. They are computed once per ``voxel_fraction`` (kept in the search's cache,
-        with the seed of their subsample: the same whatever the order).
-        """
-        cfg = self.cfg
-        src0, target, c_s, c_t, r_s = search.src0, search.target, search.c_s, search.c_t, search.r_s
-        voxel = voxel_fraction * r_s * s
-        S_h = Sim3(s, np.eye(3), -s * c_s)  # centred, scaled source
-        kw = {
-            "normal_factor": cfg.normal_factor,
-            "feature_factor": cfg.feature_factor,
-            "max_nn": cfg.feature_neighbours,
-        }
-        feature_seed, cache = search.seed, search.cache
-        if voxel_fraction not in cache:
-            unit_voxel = voxel_fraction * r_s
-            unit = subsample(voxel_downsample(src0 - c_s, unit_voxel), cfg.max_points, feature_seed)
-            cache[voxel_fraction] = (
-                fpfh_features(unit, unit_voxel, **kw)  # type: ignore[arg-type]
-                if len(unit) >= 10
-                else Features(None, None, unit_voxel, unit)
-            )
-        fs = cache[voxel_fraction].scaled(s)
-        src_h = fs.xyz
-        n_t = int(cfg.target_points_ratio * cfg.max_points)
-        tgt_h = subsample(voxel_downsample(target - c_t, voxel), n_t, seed)
-        if len(src_h) < 10 or len(tgt_h) < 10:
+        returns (fitness, T mapping the init-mapped source into the target, record)."""
+        fs = self._source_features(search, voxel_fraction).scaled(s)
+        voxel = voxel_fraction * search.r_s * s
+        ft = self._target_features(search, voxel, seed)
+        if len(fs.xyz) < 10 or len(ft.xyz) < 10:
             return None, None, {"scale": s, "skipped": "too few points"}
-        ft = fpfh_features(tgt_h, voxel, **kw)  # type: ignore[arg-type]
         try:
             T_h = Sim3.from_matrix(self._match(fs, ft, voxel, seed))
         except ValueError:
             return None, None, {"scale": s, "skipped": "degenerate"}
-        if not (1.0 / cfg.max_scale_drift <= T_h.scale <= cfg.max_scale_drift):
+        scored = self._scored(search, fs, ft, T_h, s)
+        if scored is None:
             return None, None, {"scale": s, "skipped": f"scale drift {T_h.scale:.3f}"}
-        if cfg.refine_iterations > 0:
-            T_h = self._refine(src_h, tgt_h, T_h, voxel)
-        fitness = self._fitness(src_h, tgt_h, T_h, cfg.score_distance * voxel)
-        T = Sim3(1.0, np.eye(3), c_t) @ T_h @ S_h  # un-centre the target
+        fitness, T = scored
         return fitness, T, {"scale": s, "fitness": fitness, "result_scale": T.scale}
+
+    def _source_features(self, search: _Search, voxel_fraction: float) -> Features:
+        """The centred, unscaled source's features at ``voxel_fraction × r_s``, computed once.
+
+        They serve every scale hypothesis: voxels, normal and feature radii all scale with
+        ``s``, so the voxelised source at ``s`` is ``s ×`` this one and FPFH (angles) is
+        unchanged (kept with the seed of their subsample: the same whatever the order)."""
+        cfg = self.cfg
+        if voxel_fraction not in search.cache:
+            unit_voxel = voxel_fraction * search.r_s
+            unit = subsample(
+                voxel_downsample(search.src0 - search.c_s, unit_voxel), cfg.max_points, search.seed
+            )
+            search.cache[voxel_fraction] = (
+                fpfh_features(unit, unit_voxel, **self._feature_kw())
+                if len(unit) >= 10
+                else Features(None, None, unit_voxel, unit)
+            )
+        return search.cache[voxel_fraction]
+
+    def _target_features(self, search: _Search, voxel: float, seed: int) -> Features:
+        """The centred target voxelised at ``voxel`` (a random subset of at most
+        ``target_points_ratio × max_points``, drawn with ``seed``) with its features; computed
+        once per (voxel, seed)."""
+        cfg = self.cfg
+        key = (voxel, seed)
+        if key not in search.targets:
+            n_t = int(cfg.target_points_ratio * cfg.max_points)
+            tgt_h = subsample(voxel_downsample(search.target - search.c_t, voxel), n_t, seed)
+            search.targets[key] = (
+                fpfh_features(tgt_h, voxel, **self._feature_kw())
+                if len(tgt_h) >= 10
+                else Features(None, None, voxel, tgt_h)
+            )
+        return search.targets[key]
+
+    def _feature_kw(self) -> dict[str, Any]:
+        cfg = self.cfg
+        return {
+            "normal_factor": cfg.normal_factor,
+            "feature_factor": cfg.feature_factor,
+            "max_nn": cfg.feature_neighbours,
+        }
+
+    def _scored(
+        self, search: _Search, fs: Features, ft: Features, T_h: Sim3, s: float
+    ) -> tuple[float, Sim3] | None:
+        """``T_h`` (centred scaled source → centred target) refined and scored on the coarse
+        clouds: (fitness, T mapping the init-mapped source into the target), or None when its
+        scale drifted more than ``max_scale_drift`` from the hypothesis ``s``."""
+        cfg = self.cfg
+        if not (1.0 / cfg.max_scale_drift <= T_h.scale <= cfg.max_scale_drift):
+            return None
+        if cfg.refine_iterations > 0:
+            T_h = self._refine(fs.xyz, ft.xyz, T_h, fs.voxel)
+        fitness = self._fitness(fs.xyz, ft.xyz, T_h, cfg.score_distance * fs.voxel)
+        S_h = Sim3(s, np.eye(3), -s * search.c_s)  # centred, scaled source
+        return fitness, Sim3(1.0, np.eye(3), search.c_t) @ T_h @ S_h  # un-centre the target
 
     def _refine(self, src: F64, tgt: F64, T: Sim3, voxel: float) -> Sim3:
         from fusion.registration.classical.icp import IcpPointToPoint, IcpPointToPointConfig
@@ -320,6 +378,60 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
 
         d, _ = cKDTree(tgt).query(T.apply(src), k=1, distance_upper_bound=dist)
         return float(np.isfinite(d).mean())
+
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def normal_axes(normals: F64, *, width_deg: float = 10.0, votes: int = 400) -> F64:
+    """(3, 3) orthonormal columns: the most common direction of the (N, 3) unit normals (the
+    one with the most normals within ``width_deg`` of it, either way, among ``votes`` of them
+    tried), the most common one orthogonal to it, and their cross product: a building's
+    floor and wall normals. (The eigenvectors of the normals' scatter mix walls and floor
+    when their areas are alike.)"""
+    cos_w, sin_w = math.cos(math.radians(width_deg)), math.sin(math.radians(width_deg))
+    first = _mode(normals, np.ones(len(normals), bool), cos_w, votes)
+    second = _mode(normals, np.abs(normals @ first) <= sin_w, cos_w, votes)
+    second = second - (second @ first) * first
+    second /= max(float(np.linalg.norm(second)), 1e-12)
+    return np.stack([first, second, np.cross(first, second)], axis=1)
+
+
+def _mode(normals: F64, allowed: np.ndarray, cos_w: float, votes: int) -> F64:
+    """The unit direction among ``normals[allowed]`` with the most of them within the cone
+    ``cos_w`` (either way), refined as the main axis of those; +z when none is allowed."""
+    pool = normals[allowed]
+    if len(pool) == 0:
+        return _Z.copy()
+    step = max(1, len(pool) // votes)
+    tried = pool[::step]
+    counts = (np.abs(tried @ pool.T) >= cos_w).sum(axis=1)
+    best = tried[int(np.argmax(counts))]
+    near = pool[np.abs(pool @ best) >= cos_w]
+    lam, V = np.linalg.eigh(near.T @ near)
+    axis = V[:, int(np.argmax(lam))]
+    return np.asarray(axis * (1.0 if axis @ best >= 0 else -1.0))
+
+
+def fine_axes(xyz: F64) -> F64:
+    """(3, 3) :func:`normal_axes` of (N, 3) points (an already voxelised cloud: the job's),
+    their normals from neighbours within 3 median spacings."""
+    return normal_axes(estimate_normals(xyz, 3.0 * median_spacing(xyz)))
+
+
+def level_rotation(axes: F64, tolerance_deg: float = 0.5) -> F64:
+    """(3, 3) rotation taking the column of ``axes`` nearest z onto +z (the identity when it
+    is within ``tolerance_deg`` of z already: a scan after ``align_axes``)."""
+    j = int(np.argmax(np.abs(axes[2])))
+    up = axes[:, j] * np.sign(axes[2, j])
+    if up[2] >= math.cos(math.radians(tolerance_deg)):
+        return np.eye(3)
+    return rotation_onto(up, _Z)
+
+
+def axis_turns(axes: F64) -> list[F64]:
+    """The six (3, 3) rotations taking each column of ``axes``, either way, onto +z."""
+    return [rotation_onto(sign * axes[:, a], _Z) for a in range(3) for sign in (1.0, -1.0)]
 
 
 def _alternatives(
@@ -351,9 +463,79 @@ def _disagree(a: Sim3, b: Sim3) -> bool:
 
 
 class RansacFpfh(_FeatureRegistrator):
-    """FPFH + RANSAC with a similarity (Umeyama) estimator per scale hypothesis."""
+    """FPFH + RANSAC with a similarity (Umeyama) estimator per scale hypothesis, and the
+    axis candidates (see ``RansacFpfhConfig.axis_candidates``)."""
 
     cfg: RansacFpfhConfig
+
+    def _more_candidates(
+        self, search: _Search, order: list[tuple[int, float]]
+    ) -> list[tuple[float, Sim3]]:
+        """The axis candidates: per turn of the source (each of its dominant normal axes,
+        either way, onto the target's up axis) the best over the hypotheses of ``order`` of
+        the 2-point upright RANSAC (yaw, scale, translation), and that one turned by each
+        quarter turn about the up axis (a rectangular room fits its walls half a turn off
+        almost as well), each refined and scored like every hypothesis."""
+        cfg = self.cfg
+        assert isinstance(cfg, RansacFpfhConfig)
+        unit = self._source_features(search, cfg.voxel_fraction)
+        if not cfg.axis_candidates or unit.pcd is None:
+            return []
+        turns = axis_turns(fine_axes(search.src0))
+        level = Sim3(1.0, level_rotation(fine_axes(search.target)), np.zeros(3))
+        best: dict[int, tuple[float, Sim3, float, Features]] = {}
+        for k, s in order:
+            voxel = cfg.voxel_fraction * search.r_s * s
+            ft, fs = self._target_features(search, voxel, search.seed + 1000 + k), unit.scaled(s)
+            if ft.pcd is None:
+                continue
+            for i, T_h in self._upright_matches(fs, ft, turns, level, search.seed + k):
+                fitness = self._fitness(fs.xyz, ft.xyz, T_h, cfg.score_distance * voxel)
+                if i not in best or fitness > best[i][0]:
+                    best[i] = (fitness, T_h, s, ft)
+            search.tried.append({"pass": "axes", "scale": s})
+        up = level.R.T @ _Z
+        out = []
+        for _, T_h, s, ft in best.values():
+            fs = unit.scaled(s)
+            centre = T_h.apply(fs.xyz).mean(axis=0)
+            for quarter in range(4):
+                R = Rotation.from_rotvec(0.5 * math.pi * quarter * up).as_matrix()
+                scored = self._scored(search, fs, ft, Sim3(1.0, R, centre - R @ centre) @ T_h, s)
+                if scored is not None:
+                    out.append(scored)
+        return out
+
+    def _upright_matches(
+        self, fs: Features, ft: Features, turns: list[F64], level: Sim3, seed: int
+    ) -> list[tuple[int, Sim3]]:
+        """(index of the turn, T centred scaled source → centred target) of the upright
+        2-point RANSAC (``upright_fpfh``'s matcher) between the source turned by each of
+        ``turns`` and the target levelled by ``level``; turns without a plausible sample are
+        left out."""
+        from fusion.registration.classical.upright import UprightFpfh, UprightFpfhConfig
+
+        cfg = self.cfg
+        assert isinstance(cfg, RansacFpfhConfig)
+        matcher = UprightFpfh(
+            UprightFpfhConfig(
+                max_iterations=cfg.axis_iterations,
+                distance_factor=cfg.distance_factor,
+                # each sample solves its own scale: neighbouring hypotheses just overlap
+                max_scale_drift=1.1 * math.sqrt(cfg.hypothesis_step),
+            )
+        )
+        levelled = Features(None, ft.fpfh, ft.voxel, level.apply(ft.xyz))
+        out = []
+        for i, R in enumerate(turns):
+            turn = Sim3(1.0, R, np.zeros(3))
+            turned = Features(None, fs.fpfh, fs.voxel, turn.apply(fs.xyz))
+            try:
+                M = matcher._match(turned, levelled, ft.voxel, seed + 7 * i)
+                out.append((i, level.inverse() @ Sim3.from_matrix(M) @ turn))
+            except ValueError:  # no plausible sample, or a degenerate model
+                continue
+        return out
 
     def _feature_match(self, reg: Any, features: tuple[Any, ...], voxel: float) -> Any:
         """RANSAC with the similarity estimator and the edge-length and distance checks."""
