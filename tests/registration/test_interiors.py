@@ -120,3 +120,31 @@ def test_the_demos_sparse_cloud_on_the_whole_scan_is_refused(tmp_path: Path) -> 
         assert abs(np.log(T.scale / 0.93)) < 0.05, T.scale
     else:
         assert rc == 4
+
+
+def test_normal_axes_find_a_rooms_floor_and_walls_whatever_their_areas() -> None:
+    """The floor's and walls' normals of a turned room crop (walls and floor of alike areas,
+    where the eigenvectors of the normals' scatter mix them, plus scattered boxes) come out
+    as the axes within 1°, and the six axis turns take each of them, either way, onto +z."""
+    from fusion.registration.classical.ransac import axis_turns, normal_axes
+
+    rng = np.random.default_rng(3)
+    R = random_rotation(rng)
+    floor = np.tile([0.0, 0.0, 1.0], (3000, 1))
+    walls = np.concatenate(
+        [np.tile([1.0, 0.0, 0.0], (2900, 1)), np.tile([0.0, 1.0, 0.0], (3100, 1))]
+    )
+    clutter = rng.normal(size=(1500, 3))
+    normals = np.concatenate([floor, walls, clutter]) + rng.normal(0, 0.02, (10500, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals[rng.random(len(normals)) < 0.5] *= -1.0  # normals come either way
+    axes = normal_axes(normals @ R.T)
+    found = np.degrees(np.arccos(np.clip(np.abs(axes.T @ R), 0.0, 1.0)))  # axis k vs truth j
+    assert np.all(found.min(axis=1) < 1.0), found
+    ups = [
+        T @ (sign * axes[:, a])
+        for T, (a, sign) in zip(
+            axis_turns(axes), [(a, s) for a in range(3) for s in (1.0, -1.0)], strict=True
+        )
+    ]
+    assert np.allclose(ups, [0.0, 0.0, 1.0], atol=1e-9)
