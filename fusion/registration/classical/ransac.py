@@ -393,7 +393,9 @@ def normal_axes(normals: F64, *, width_deg: float = 10.0, votes: int = 400) -> F
     first = _mode(normals, np.ones(len(normals), bool), cos_w, votes)
     second = _mode(normals, np.abs(normals @ first) <= sin_w, cos_w, votes)
     second = second - (second @ first) * first
-    second /= max(float(np.linalg.norm(second)), 1e-12)
+    if np.linalg.norm(second) < 1e-6:  # every normal along the first (a plane): any other
+        second = np.cross(first, np.eye(3)[int(np.argmin(np.abs(first)))])
+    second /= float(np.linalg.norm(second))
     return np.stack([first, second, np.cross(first, second)], axis=1)
 
 
