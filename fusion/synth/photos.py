@@ -113,10 +113,11 @@ def camera_poses(world: SyntheticWorld) -> list[CameraView]:
 
     Cameras look at the target's box centre (with jitter), are spread evenly in azimuth (rings
     staggered by half a step) and are pulled in where a wall or another object is nearer than
-    the ring's radius. Deterministic in ``spec.seed``.
+    the ring's radius (never into the target's own box). Deterministic in ``spec.seed``.
 
     Raises:
-        ConfigError: something stands so close to the target that a ring has no room.
+        ConfigError: something stands so close to the target that a camera cannot stand clear
+            of the target's box.
     """
     spec = world.spec
     photos = spec.photos
@@ -137,11 +138,17 @@ def camera_poses(world: SyntheticWorld) -> list[CameraView]:
         dirs = np.stack([np.cos(az), np.sin(az), np.zeros(n)], axis=1)
         origin = np.array([centre[0], centre[1], height])
         free = around.cast(origin, dirs).t.astype(np.float64)
-        r = np.minimum(radius, free - _CLEARANCE_M)
-        if np.any(r < 0.25 * radius):
+        # A photographer stands outside the object (its box's reach along each direction,
+        # plus the clearance), pulled in where a wall or another object is nearer.
+        reach = np.abs(dirs @ target.axes[:, :2]) @ (0.5 * target.size[:2]) + _CLEARANCE_M
+        r = np.minimum(np.maximum(radius, reach), free - _CLEARANCE_M)
+        if np.any(r < reach):
+            k_min = int(np.argmin(r - reach))
             raise ConfigError(
                 f"no room for the camera ring at {height} m: a wall or object is "
-                f"{float(free.min()):.2f} m from the target's centre (ring radius {radius:.2f} m)",
+                f"{float(free[k_min]):.2f} m from the target's centre, inside the "
+                f"{float(reach[k_min]):.2f} m the cameras need to stand clear of it (ring radius "
+                f"{radius:.2f} m)",
                 key="photos.ring_heights",
             )
         if np.any(r < 0.5 * radius):

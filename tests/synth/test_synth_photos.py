@@ -142,3 +142,19 @@ def test_a_ring_without_room_is_an_error() -> None:
     )
     with pytest.raises(ConfigError, match="no room for the camera ring"):
         camera_poses(build_world(crowded))
+
+
+def test_a_long_object_in_a_narrow_hall_gets_its_ring_pulled_in_but_clear_of_it() -> None:
+    # A 4 m plinth across a 5 m wide room: the ring wanted is far wider than the room, so the
+    # cameras are pulled in by the walls, yet each stands outside the plinth's box.
+    spec = small_spec(
+        objects=[{"name": "plinth", "type": "box", "size": [4.0, 0.8, 0.8], "position": [0, 0]}],
+        target_object="plinth",
+    )
+    world = build_world(spec)
+    cameras = camera_poses(world)
+    assert len(cameras) == spec.photos.count
+    target = world.target
+    for cam in cameras:
+        offset = (cam.centre_world - target.centre) @ target.axes
+        assert np.any(np.abs(offset[:2]) > 0.5 * target.size[:2] + 0.2)
