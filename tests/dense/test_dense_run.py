@@ -39,6 +39,19 @@ def test_outputs(tiny_sfm: Path, tmp_path: Path) -> None:
     assert np.median(dist) < 0.004 and np.percentile(dist, 95) < 0.02
 
 
+@pytest.mark.slow
+def test_worker_processes_give_the_same_cloud(tiny_sfm: Path, tmp_path: Path) -> None:
+    # Two workers: undistortion and depth maps run in fork-server processes.
+    inline = run_dense(tiny_sfm, tmp_path / "inline", FAST, executor=INLINE, progress=False)
+    pool = ExecutorConfig(workers=2)
+    r = run_dense(tiny_sfm, tmp_path / "pool", FAST, executor=pool, progress=False)
+    a, b = read_cloud(inline.cloud), read_cloud(r.cloud)
+    assert len(a) == len(b) > 1000
+    assert np.array_equal(a.xyz, b.xyz) and np.array_equal(a.rgb, b.rgb)
+    assert r.summary["timings_s"]["prepare_cpu"] > 0
+    assert all(s["cpu_s"] > 0 and not s["cached"] for s in r.summary["per_image"])
+
+
 def test_max_cost_is_applied_at_fusion_and_reuses_the_cached_maps(
     tiny_sfm: Path, tmp_path: Path
 ) -> None:
