@@ -107,13 +107,18 @@ class RansacFpfhConfig(_FeatureConfig):
     mutual_filter: bool = True
     """Keep only mutual nearest neighbours in feature space."""
     axis_candidates: bool = True
-    """When no hypothesis reaches `accept_fitness`, also match with the source turned so that
-    each of its three dominant surface-normal axes, either way, lies along the target's
+    """When no hypothesis reaches `accept_fitness` nor `axis_below_fitness`, also match with
+    the source turned so that each of its three dominant surface-normal axes, either way, lies
+    along the target's
     (the target axis nearest z), by the 2-point RANSAC over yaw, scale and translation of
     `upright_fpfh`: a room's walls and floor fix its turn up to these six, and two right
     feature pairs then make a right sample where a general similarity needs three (among
     FPFH pairs on walls and boxes only 1–5 % are right, too few for 3-point samples). The
     best of each turn joins the candidates and the runner-ups the restarts choose from."""
+    axis_below_fitness: float = Field(default=0.93, gt=0, le=1)
+    """The axis candidates are tried only when the best hypothesis's coarse fitness is below
+    this (rooms the general RANSAC missed scored 0.70–0.91; objects it found, 0.94 and up):
+    elsewhere they would only cost time."""
     axis_iterations: int = Field(default=20_000, gt=0)
     """Two-point samples per scale hypothesis and turn of the axis candidates."""
 
@@ -225,14 +230,16 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         accept = cfg.accept_fitness if cfg.accept_fitness is not None else math.inf
         extra: list[tuple[float, Sim3]] = []
         if not any(f >= accept for f, _ in final):
-            extra = [(f, T @ T0) for f, T in self._more_candidates(search, order)]
+            best = max((f for f, _ in final), default=0.0)
+            extra = [(f, T @ T0) for f, T in self._more_candidates(search, order, best)]
         return self._estimate(search, candidates + extra, screened, T0, len(extra))
 
     def _more_candidates(
-        self, search: _Search, order: list[tuple[int, float]]
+        self, search: _Search, order: list[tuple[int, float]], best_fitness: float
     ) -> list[tuple[float, Sim3]]:
         """Candidates of a second kind, tried when no hypothesis of ``order`` was accepted
-        (none here); (fitness, T mapping the init-mapped source) each."""
+        (the best reached ``best_fitness``; none here); (fitness, T mapping the init-mapped
+        source) each."""
         return []
 
     def _pass(
@@ -471,17 +478,18 @@ class RansacFpfh(_FeatureRegistrator):
     cfg: RansacFpfhConfig
 
     def _more_candidates(
-        self, search: _Search, order: list[tuple[int, float]]
+        self, search: _Search, order: list[tuple[int, float]], best_fitness: float
     ) -> list[tuple[float, Sim3]]:
-        """The axis candidates: per turn of the source (each of its dominant normal axes,
-        either way, onto the target's up axis) the best over the hypotheses of ``order`` of
-        the 2-point upright RANSAC (yaw, scale, translation), and that one turned by each
-        quarter turn about the up axis (a rectangular room fits its walls half a turn off
-        almost as well), each refined and scored like every hypothesis."""
+        """The axis candidates, when ``best_fitness`` is below ``axis_below_fitness``: per
+        turn of the source (each of its dominant normal axes, either way, onto the target's
+        up axis) the best over the hypotheses of ``order`` of the 2-point upright RANSAC
+        (yaw, scale, translation), and that one turned by each quarter turn about the up axis
+        (a rectangular room fits its walls half a turn off almost as well), each refined and
+        scored like every hypothesis."""
         cfg = self.cfg
         assert isinstance(cfg, RansacFpfhConfig)
         unit = self._source_features(search, cfg.voxel_fraction)
-        if not cfg.axis_candidates or unit.pcd is None:
+        if not cfg.axis_candidates or unit.pcd is None or best_fitness >= cfg.axis_below_fitness:
             return []
         turns = axis_turns(fine_axes(search.src0))
         level = Sim3(1.0, level_rotation(fine_axes(search.target)), np.zeros(3))
