@@ -42,7 +42,12 @@ def report_html(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "metrics": {
                 "type": "metrics",
                 "k": 10,
-                "inputs": {"cloud": "align.lidar", "truth": "scene.truth"},
+                # the truth placed in the aligned cloud's frame by the alignment
+                "inputs": {
+                    "cloud": "align.lidar",
+                    "truth": "scene.truth",
+                    "alignment": "align.yaw",
+                },
             },
             "report": {"type": "report", "view_points": 5000, "inputs": {"cloud": "align.lidar"}},
         },
