@@ -60,9 +60,7 @@ def test_geotagged_photos_land_in_the_lidar_crs_global_mapper(
     out = reconstruct(
         photos,
         tmp_path / "sfm",
-        SfmOptions(
-            camera_model="PINHOLE", mapper="global", target_crs=str(lidar), num_threads=1
-        ),
+        SfmOptions(camera_model="PINHOLE", mapper="global", target_crs=str(lidar), num_threads=1),
         progress=False,
     )
     assert out.summary["georeference"]["frame"] == "crs" and out.summary["mapper"] == "global"
