@@ -31,6 +31,7 @@ from fusion.registration.prepared import (
     fine_chain,
     fitness_of,
     focused_subset,
+    inside_focus,
     prepare_cloud,
 )
 from fusion.registration.preprocess import nn_distances, subsample
@@ -93,7 +94,7 @@ def rival_weights(xyz: F64, focus: tuple[F64, float] | None) -> F64:
     weights = structure_weights(xyz)[:, None]
     if focus is None:
         return weights
-    inside = np.linalg.norm(xyz - focus[0], axis=1) <= focus[1]
+    inside = inside_focus(xyz, focus)
     if inside.sum() < _MIN_FOCUS_POINTS:
         return weights
     return np.concatenate([weights, weights * inside[:, None]], axis=1)

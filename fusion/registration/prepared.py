@@ -171,6 +171,11 @@ def subset(ps: PreparedCloud, points: int, seed: int) -> PreparedCloud:
     return PreparedCloud(subsample(ps.xyz, points, seed), ps.spacing, ps.voxel, ps.points_in)
 
 
+def inside_focus(xyz: F64, focus: tuple[F64, float]) -> np.ndarray:
+    """(N,) mask of the (N, 3) points within a ``focus`` (centre, radius)."""
+    return np.asarray(np.linalg.norm(xyz - focus[0], axis=1) <= focus[1])
+
+
 def focused_subset(
     ps: PreparedCloud, points: int, seed: int, focus: tuple[F64, float] | None
 ) -> PreparedCloud:
@@ -179,7 +184,7 @@ def focused_subset(
     floor reaches far, and a plain random subset would hold only a handful of its points."""
     if focus is None:
         return subset(ps, points, seed)
-    inside = np.linalg.norm(ps.xyz - focus[0], axis=1) <= focus[1]
+    inside = inside_focus(ps.xyz, focus)
     half = points // 2
     xyz = np.concatenate(
         [subsample(ps.xyz[inside], half, seed), subsample(ps.xyz[~inside], points - half, seed)]

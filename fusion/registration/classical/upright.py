@@ -269,12 +269,8 @@ class UprightFpfh(_FeatureRegistrator):
     def _overlap(probe: F64, tree: cKDTree, yaw: F64, scale: F64, t: F64, dist: float) -> F64:
         """Share of the ``probe`` points within ``dist`` of the target (``tree``) under each
         model (yaw, scale, t)."""
-        c, s = np.cos(yaw), np.sin(yaw)
-        x = scale[:, None] * (c[:, None] * probe[None, :, 0] - s[:, None] * probe[None, :, 1])
-        y = scale[:, None] * (s[:, None] * probe[None, :, 0] + c[:, None] * probe[None, :, 1])
-        z = scale[:, None] * probe[None, :, 2]
-        moved = np.stack([x, y, z], axis=2) + t[:, None, :]
-        d, _ = tree.query(moved.reshape(-1, 3), k=1, distance_upper_bound=dist, workers=2)
+        moved = _moved(probe, yaw, scale, t).reshape(-1, 3)
+        d, _ = tree.query(moved, k=1, distance_upper_bound=dist, workers=2)
         return np.asarray(np.isfinite(d).reshape(len(yaw), -1).mean(axis=1))
 
     def _correspondences(self, xs: F64, xt: F64, fs: F64, ft: F64) -> tuple[F64, F64]:
@@ -318,19 +314,19 @@ class UprightFpfh(_FeatureRegistrator):
         out = np.empty(len(yaw), dtype=np.int64)
         block = max(1, 2_000_000 // max(len(p), 1))
         for a in range(0, len(yaw), block):
-            c, s = np.cos(yaw[a : a + block]), np.sin(yaw[a : a + block])
-            sc = scale[a : a + block]
-            x = sc[:, None] * (c[:, None] * p[None, :, 0] - s[:, None] * p[None, :, 1])
-            y = sc[:, None] * (s[:, None] * p[None, :, 0] + c[:, None] * p[None, :, 1])
-            z = sc[:, None] * p[None, :, 2]
-            tt = t[a : a + block]
-            d2 = (
-                (x + tt[:, :1] - q[None, :, 0]) ** 2
-                + (y + tt[:, 1:2] - q[None, :, 1]) ** 2
-                + (z + tt[:, 2:3] - q[None, :, 2]) ** 2
-            )
-            out[a : a + block] = (d2 <= dist * dist).sum(axis=1)
+            b = slice(a, a + block)
+            d2 = np.sum((_moved(p, yaw[b], scale[b], t[b]) - q[None]) ** 2, axis=2)
+            out[b] = (d2 <= dist * dist).sum(axis=1)
         return out
+
+
+def _moved(p: F64, yaw: F64, scale: F64, t: F64) -> F64:
+    """(M, N, 3) the (N, 3) points ``p`` under each of M upright models (yaw, scale, t)."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x = c * p[None, :, 0] - s * p[None, :, 1]
+    y = s * p[None, :, 0] + c * p[None, :, 1]
+    z = np.broadcast_to(p[None, :, 2], x.shape)
+    return np.asarray(scale[:, None, None] * np.stack([x, y, z], axis=2) + t[:, None, :])
 
 
 def _matrix(yaw: float, scale: float, t: F64) -> F64:
