@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -165,11 +166,75 @@ def structure_axes(pt: PreparedCloud, radius: float) -> F64:
     return np.asarray(V[:, np.argsort(-lam)])
 
 
+def lag_distances(moved: F64, pt: PreparedCloud, axis: F64, lags: F64, reach: float) -> F64:
+    """(K, N) distance to the target of each of the N mapped source points ``moved`` slid by
+    each of the K ``lags`` (target units) along ``axis`` (inf beyond ``reach``)."""
+    shifted = (moved[None, :, :] + lags[:, None, None] * axis[None, None, :]).reshape(-1, 3)
+    return nn_distances(shifted, pt.tree, reach).reshape(len(lags), -1)
+
+
 def slide_profile(moved: F64, pt: PreparedCloud, axis: F64, lags: F64, reach: float) -> F64:
     """(K,) share of the mapped source points ``moved`` within ``reach`` of the target when
     slid by each of ``lags`` (target units) along ``axis``."""
-    shifted = (moved[None, :, :] + lags[:, None, None] * axis[None, None, :]).reshape(-1, 3)
-    near = np.isfinite(nn_distances(shifted, pt.tree, reach)).reshape(len(lags), -1)
+    return np.asarray(np.isfinite(lag_distances(moved, pt, axis, lags, reach)).mean(axis=1))
+
+
+_LAG_BLOCK = 8
+"""Consecutive lags bounded together by :func:`bounded_profile`."""
+
+
+def bounded_profile(
+    moved: F64,
+    pt: PreparedCloud,
+    axis: F64,
+    lags: F64,
+    reach: float,
+    least: Callable[[F64], float],
+) -> F64:
+    """(K,) :func:`slide_profile` at the ``lags`` (ascending) where it may reach ``least``,
+    -inf where it cannot.
+
+    A point's distance to the target changes by at most the slide, so its distance ``d`` at
+    the centre of a block of ``_LAG_BLOCK`` lags decides it at every lag of the block that
+    lies closer to the centre than ``|d - reach|`` (within reach, or not), and the share
+    within ``reach`` + the block's half-span at the centre bounds the profile over the
+    block. The blocks of the highest bound and of the lag nearest zero are evaluated first;
+    ``least`` of that partial profile (-inf elsewhere) is the value of interest, and only
+    the blocks whose bound reaches it are evaluated too, each querying only the points its
+    centre left undecided. The maximum and every value at or above ``least`` (so the peaks
+    there) are those of the whole profile, at a fraction of its queries."""
+    first = np.arange(0, len(lags), _LAG_BLOCK)
+    last = np.minimum(first + _LAG_BLOCK, len(lags)) - 1
+    centres = 0.5 * (lags[first] + lags[last])
+    half_span = float(np.max(lags[last] - lags[first])) / 2.0
+    d_centre = lag_distances(moved, pt, axis, centres, (reach + half_span) * (1.0 + 1e-9))
+    bound = np.isfinite(d_centre).mean(axis=1)
+    prof = np.full(len(lags), -np.inf)
+
+    def fill(blocks: np.ndarray) -> None:
+        for b in blocks:
+            idx = np.arange(int(first[b]), int(last[b]) + 1)
+            prof[idx] = decided_profile(moved, pt, axis, lags[idx], reach, centres[b], d_centre[b])
+
+    seen = np.unique([int(np.argmax(bound)), int(np.argmin(np.abs(lags))) // _LAG_BLOCK])
+    fill(seen)
+    fill(np.setdiff1d(np.flatnonzero(bound >= least(prof)), seen))
+    return prof
+
+
+def decided_profile(
+    moved: F64, pt: PreparedCloud, axis: F64, lags: F64, reach: float, centre: float, d: F64
+) -> F64:
+    """:func:`slide_profile` at ``lags`` near the lag ``centre``, where the (N,) distances
+    ``d`` of the points were measured (inf: beyond any of ``lags``' reach): only the points
+    the slide from the centre leaves undecided are queried (a margin keeps round-off out)."""
+    step = np.abs(lags - centre)[:, None]
+    margin = 1e-9 * reach
+    near = d[None, :] + step < reach - margin
+    unsure = ~near & (d[None, :] - step <= reach + margin)
+    k, i = np.nonzero(unsure)
+    shifted = moved[i] + lags[k, None] * axis[None, :]
+    near[k, i] = np.isfinite(nn_distances(shifted, pt.tree, reach))
     return np.asarray(near.mean(axis=1))
 
 
@@ -185,10 +250,13 @@ def slides(
     step = resolution
     lags = np.arange(-extent, extent + step, step)
     reach = cfg.checks.inlier_distance * resolution
+    zero = int(np.argmin(np.abs(lags)))
     out = []
     for axis in structure_axes(pt, 3.0 * resolution).T:
-        prof = slide_profile(moved, pt, axis, lags, reach)
-        at_zero = float(prof[np.argmin(np.abs(lags))])
+        prof = bounded_profile(
+            moved, pt, axis, lags, reach, lambda p: cfg.checks.slide_share * float(p[zero])
+        )
+        at_zero = float(prof[zero])
         peak = (prof >= np.roll(prof, 1)) & (prof >= np.roll(prof, -1))
         peak &= (prof >= cfg.checks.slide_share * at_zero) & (
             np.abs(lags) >= cfg.checks.rival_shift * resolution
@@ -211,7 +279,7 @@ def settled(
     reach = cfg.checks.inlier_distance * resolution
     offset = np.zeros(3)
     for axis in structure_axes(pt, 3.0 * resolution).T:
-        prof = slide_profile(moved + offset, pt, axis, lags, reach)
+        prof = bounded_profile(moved + offset, pt, axis, lags, reach, np.max)
         offset = offset + lags[int(np.argmax(prof))] * axis
     return Sim3(1.0, np.eye(3), offset) @ T
 
@@ -241,7 +309,12 @@ def rival_starts(
         # turns about the walls' and floor's normals, settled onto the surfaces: a room
         # upside down, its floor on the ceiling
         walls = flips(moved, T_best, angles, structure_axes(pt, 3.0 * resolution))
-        starts += turned + [settled(ps, pt, T, cfg, resolution) for T in turned + walls]
+        # On two threads: each start's profiles are small KD-tree queries (one thread each),
+        # which release the GIL.
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            starts += turned + list(
+                pool.map(lambda T: settled(ps, pt, T, cfg, resolution), turned + walls)
+            )
     if cfg.hints.source_up is not None:
         # The source is levelled by its cameras' gravity: only starts that keep it upright
         # are alignments it may have (a room on its side or upside down is not a rival).
