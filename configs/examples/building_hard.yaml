@@ -83,7 +83,7 @@ stages:
         # D: a cabinet
         - {name: cabinet_d, type: box, size: [1.0, 0.5, 1.9], position: [-14.2, 6.5], yaw_deg: 90.0}
         # E: the target statue, a bench and a crate
-        - {name: statue, type: statue, size: [0.8, 0.6, 1.8], position: [-3.5, 4.8], yaw_deg: -25.0}
+        - {name: statue, type: statue, size: [0.8, 0.6, 1.8], position: [-4.6, 5.4], yaw_deg: -25.0}
         - {name: bench_e, type: bench, size: [2.0, 0.45, 0.45], position: [-7.0, 7.3], yaw_deg: 3.0}
         - {name: crate_e, type: box, size: [0.5, 0.5, 0.5], position: [0.8, 6.8], yaw_deg: 20.0}
         # F: two crates of different shapes

@@ -50,18 +50,6 @@ def check_result(
             "the coarse step did not converge (no consistent hypothesis, or a solve that "
             "did not settle)"
         )
-    restart = result.diagnostics.get("restart")
-    if restart and result.fitness > 0:
-        share = float(restart["share"])
-        if share >= checks.max_rival_fitness:
-            along = restart.get("shift_along")
-            axis = "" if along is None else ", ".join(f"{v:.2f}" for v in along)
-            where = f" along ({axis}) (a symmetric or repeated structure)" if axis else ""
-            problems.append(
-                f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
-                f"{restart['scale_ratio']:.3f} / {restart.get('shift', 0.0):.3g} target units "
-                f"away{where} reaches {share:.0%} of the best fitness"
-            )
     start_scale = result.diagnostics.get("coarse_scale", T.scale)
     change = math.exp(abs(math.log(T.scale / start_scale)))
     if change > checks.max_fine_scale_change:
@@ -79,6 +67,10 @@ def check_result(
             f"the result tilts the levelled source by {tilt:.1f}° (its up direction, from the "
             f"cameras' gravity, allows {checks.max_tilt_deg:g}°)"
         )
+    # Every problem so far says the search did not end at a right fit; the ones below that
+    # a right fit can have (a twin nearly as good, a direction the surfaces do not pin).
+    misfit = bool(problems)
+    problems += _ambiguity(result, checks)
     degeneracy = result.diagnostics.get("degeneracy")
     if degeneracy and degeneracy["verdict"] == "degenerate":
         problems += [w["words"] for w in degeneracy["weak_directions"]]
@@ -86,5 +78,24 @@ def check_result(
         raise RegistrationFailed(
             f"registration refused: {'; '.join(problems)} (fitness {result.fitness:.3f}, "
             f"inlier RMSE {result.inlier_rmse:.4g}, scale {T.scale:.4g})",
-            diagnostics={**result.to_dict(), "problems": problems},
+            diagnostics={**result.to_dict(), "problems": problems, "misfit": misfit},
         )
+
+
+def _ambiguity(result: RegistrationResult, checks: ChecksConfig) -> list[str]:
+    """The ambiguity problem (a rival alignment, ``diagnostics["restart"]``, nearly as good),
+    if any."""
+    restart = result.diagnostics.get("restart")
+    if not restart or result.fitness <= 0:
+        return []
+    share = float(restart["share"])
+    if share < checks.max_rival_fitness:
+        return []
+    along = restart.get("shift_along")
+    axis = "" if along is None else ", ".join(f"{v:.2f}" for v in along)
+    where = f" along ({axis}) (a symmetric or repeated structure)" if axis else ""
+    return [
+        f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
+        f"{restart['scale_ratio']:.3f} / {restart.get('shift', 0.0):.3g} target units "
+        f"away{where} reaches {share:.0%} of the best fitness"
+    ]

@@ -181,6 +181,14 @@ class ChecksConfig(StrictModel):
     detail (each point weighted by its surface variation) within `rival_distance` of the
     target. Floors and walls lie on some target surface under many wrong alignments (a room
     turned upside down, a shrunk cloud in a corner); its edges and corners do not."""
+    shadow_height_m: float | None = Field(default=1.0, gt=0)
+    """With `hints.source_up` (a z-up target in metres), the structure-weighted fitness leaves
+    out the source points the scan could not have seen: none of its points near them, but
+    some right above them within this height (the floor under a bench's seat or a table).
+    None: every point counts."""
+    max_shadow_share: float = Field(default=0.15, ge=0, le=1)
+    """Points in the scan's shadow are left out only while they hold at most this share of
+    the structure weight (a wrong alignment cannot hide much of the source under a ceiling)."""
     inlier_distance: float = Field(default=2.0, gt=0)
     """Inlier distance of the final fitness / RMSE, in fine resolutions."""
     max_rmse: float = Field(default=1.0, gt=0)
@@ -284,6 +292,16 @@ class RegistrationConfig(StrictModel):
     """With several fine steps, the first runs on a random subset of this many preprocessed
     source points (it only brings the coarse alignment into the next step's range; the later
     steps use every point). Null: every point."""
+    attempts: int = Field(default=3, ge=1)
+    """With a coarse step, a result refused as not found (fitness, structure, coverage,
+    scale: not a rival twin or a weak direction alone) is searched again with another seed,
+    up to this many times in all (the coarse search is random: on one bench's photo cloud
+    one seed in two missed the right model)."""
+    object_reach: float | None = Field(default=1.5, gt=0)
+    """With `hints.source_focus` (the photographed object), the result is refined on the
+    source points within this many focus radii of it at their own resolution, then on the
+    whole clouds again (a photo cloud of a whole room is prepared too coarsely to pin the
+    object). Null: no such step."""
     checks: ChecksConfig = Field(default_factory=ChecksConfig)
     """Failure detection."""
 

@@ -209,6 +209,8 @@ class Prepared:
             prepared in by :func:`focus_target`; None while ``pt`` is the whole target.
         source_focus: (centre, radius) of the photographed object in the centred source
             frame (``hints.source_focus``); None without one.
+        source_centred: (N, 3) every source point in the centred frame; None when not kept
+            (it is, with a ``source_focus``, for the object's own fit).
     """
 
     ps: PreparedCloud
@@ -220,6 +222,7 @@ class Prepared:
     steps: list[dict[str, Any]]
     focus: tuple[F64, F64] | None = None
     source_focus: tuple[F64, float] | None = None
+    source_centred: F64 | None = None
 
     def uncentred(self, T: Sim3) -> Sim3:
         """``T`` between the centred frames as T_target_source between the input frames."""

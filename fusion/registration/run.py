@@ -9,6 +9,7 @@ function of its own (:func:`prepare`, :func:`coarse_step`, :func:`focus_target`,
 
 from __future__ import annotations
 
+import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -16,10 +17,15 @@ from typing import Any
 
 import numpy as np
 
-from fusion.errors import ConfigError
+from fusion.errors import ConfigError, RegistrationFailed
 from fusion.geometry import estimate_similarity
 from fusion.registration.base import build_registrator
-from fusion.registration.challenge import Challenge, challenge, structure_weights, tight_fitness
+from fusion.registration.challenge import (
+    Challenge,
+    challenge,
+    structure_weights,
+    weighted_share,
+)
 from fusion.registration.checks import check_result
 from fusion.registration.config import HintsConfig, RegistrationConfig, RoiConfig
 from fusion.registration.degeneracy import PoseCovariance, degeneracy_report, pose_covariance
@@ -29,16 +35,20 @@ from fusion.registration.prepared import (
     PreparedCloud,
     fine_chain,
     fitness_of,
+    inside_focus,
     near_mask,
     prepare_cloud,
     step_record,
 )
 from fusion.registration.preprocess import check_points, subsample
+from fusion.registration.shadow import seen_share
 from fusion.registration.template import BaseRegistrator, Job
 from fusion.sfm.gravity import rotation_onto
 from fusion.types import F64, RegistrationResult, Sim3
 
 __all__ = ["PreparedCloud", "RegistrationOutcome", "register_clouds"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -165,6 +175,7 @@ def prepare(
     if cfg.hints.source_focus is not None:
         centre = np.asarray(cfg.hints.source_focus.centre, dtype=np.float64)
         prep.source_focus = (to_src.apply(centre[None])[0], cfg.hints.source_focus.radius)
+        prep.source_centred = to_src.apply(src)
     return prep
 
 
@@ -215,6 +226,49 @@ def focus_target(
     prep.steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
 
 
+def object_refine(
+    prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
+) -> Sim3:
+    """With the photographed object known (``prep.source_focus``), run the fine chain on the
+    source points within ``object_reach`` focus radii of it and the target near them, both
+    prepared at their own (finer) resolution, then on the whole clouds again from there.
+
+    A photo cloud that holds a whole room spreads its prepared points over the room, and at
+    that resolution the fine chain has more than one minimum: on the hard scene one 2.4 %
+    off in scale (4.6 cm at the statue) passed every check. Fitted at its own resolution the
+    object leaves that minimum (from the wrong and the right start alike it ended within
+    0.25 % and 9 mm of the truth), and the whole clouds then settle in the right one."""
+    reach = cfg.object_reach
+    if reach is None or prep.source_focus is None or prep.source_centred is None:
+        return T
+    t0 = time.perf_counter()
+    centre, radius = prep.source_focus
+    near = prep.source_centred[inside_focus(prep.source_centred, (centre, reach * radius))]
+    if len(near) < 100 or len(near) > 0.9 * len(prep.source_centred):
+        return T  # too little of the object, or the object is the whole cloud: nothing finer
+    ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
+    moved = T.apply(ps_obj.xyz)
+    margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
+    tgt_near = prep.target_centred[near_mask(prep.target_centred, moved, margin)]
+    pt_obj = prepare_cloud(tgt_near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
+    check_points(pt_obj.xyz, f"{target_name} (near the photographed object)")
+    T_obj, _ = fine_chain(ps_obj, pt_obj, T, cfg, seed)
+    T_back, _ = fine_chain(prep.ps, prep.pt, T_obj, cfg, seed)
+    if abs(np.log(T_back.scale / T.scale)) > np.log(cfg.checks.max_fine_scale_change):
+        return T  # the object's fit ran away (it is not there): the checks judge T
+    c = prep.ps.xyz.mean(axis=0)
+    prep.steps.append(
+        {
+            "step": "object_refine",
+            "time_s": time.perf_counter() - t0,
+            "resolution": max(pt_obj.voxel, T.scale * ps_obj.voxel),
+            "moved": float(np.linalg.norm(T_back.apply(c) - T.apply(c))),
+            "scale_change": T_back.scale / T.scale,
+        }
+    )
+    return T_back
+
+
 def scale_estimated(cfg: RegistrationConfig) -> bool:
     """Whether any step solves for the scale (a coarse step, a fine step with ``with_scale``
     or a CPD); otherwise the hint's scale is kept and the covariance has 6 parameters."""
@@ -253,6 +307,34 @@ def covariance_of(
     return cov
 
 
+def final_structure(
+    ps: PreparedCloud,
+    pt: PreparedCloud,
+    T: Sim3,
+    cfg: RegistrationConfig,
+    residuals: F64,
+    resolution: float,
+) -> tuple[float, float]:
+    """The structure-weighted fitness the checks judge (:func:`tight_fitness`'s, on every
+    prepared source point) and the share of the structure weight left out of it as the scan's
+    shadow (:mod:`fusion.registration.shadow`; only with a levelled source, whose target is
+    z-up)."""
+    weights = structure_weights(ps.xyz)
+    matched = residuals <= cfg.checks.rival_distance * resolution
+    height = cfg.checks.shadow_height_m
+    if cfg.hints.source_up is None or height is None:
+        return weighted_share(weights, matched), 0.0
+    return seen_share(
+        weights,
+        matched,
+        T.apply(ps.xyz),
+        pt.tree,
+        radius=cfg.checks.rival_distance * resolution,
+        max_height=height,
+        max_share=cfg.checks.max_shadow_share,
+    )
+
+
 def finish(
     prep: Prepared,
     T: Sim3,
@@ -266,13 +348,14 @@ def finish(
     check fails)."""
     ps, pt, steps = prep.ps, prep.pt, prep.steps
     fitness, rmse, residuals, resolution = fitness_of(ps, pt, T, cfg)
-    structure = tight_fitness(ps, pt, T, cfg, structure_weights(ps.xyz))
+    structure, shadow_share = final_structure(ps, pt, T, cfg, residuals, resolution)
     cov = covariance_of(prep, T, cfg, resolution)
     diagnostics: dict[str, Any] = {
         "steps": steps,
         "resolution": resolution,
         "inlier_distance": cfg.checks.inlier_distance * resolution,
         "structure_fitness": structure,
+        "shadow_share": shadow_share,
         "coarse": None if coarse is None else coarse.diagnostics,
         "coarse_scale": challenged.start_scale,
         "restart": challenged.restart,
@@ -310,11 +393,48 @@ def register_clouds(
 ) -> RegistrationOutcome:
     """Find T_target_source mapping (N, 3) source points onto (M, 3) target points.
 
+    The search is random (RANSAC, subsets): when a result fails a check that says the place
+    was not found (fitness, structure, coverage, scale; not a rival twin or a weak direction
+    alone), it is run again with another seed, up to ``attempts`` times in all; the checks
+    judge every attempt alike.
+
     Raises:
         InputError: empty, too small or non-finite inputs.
         RegistrationFailed: the result failed a check (message gives fitness and RMSE).
     """
     cfg = config or RegistrationConfig()
+    attempts = cfg.attempts if cfg.coarse is not None else 1
+    seeds = [seed + _ATTEMPT_SEED_STEP * k for k in range(attempts)]
+    last: RegistrationFailed | None = None
+    for k, s in enumerate(seeds):
+        try:
+            outcome = register_once(source_xyz, target_xyz, cfg, s, (source_name, target_name))
+        except RegistrationFailed as exc:
+            last = exc
+            if not exc.diagnostics.get("misfit") or k + 1 == len(seeds):
+                break
+            log.info("attempt %d of %d (seed %d) refused; searching again", k + 1, attempts, s)
+            continue
+        outcome.result.diagnostics["attempt"] = {"number": k + 1, "of": attempts, "seed": s}
+        return outcome
+    assert last is not None
+    if k == 0:
+        raise last
+    tried = ", ".join(str(x) for x in seeds[: k + 1])
+    raise RegistrationFailed(
+        f"{last} (refused in each of {k + 1} attempts, seeds {tried})", last.diagnostics
+    )
+
+
+_ATTEMPT_SEED_STEP = 1009
+"""Seed step between the attempts of :func:`register_clouds`."""
+
+
+def register_once(
+    source_xyz: F64, target_xyz: F64, cfg: RegistrationConfig, seed: int, names: tuple[str, str]
+) -> RegistrationOutcome:
+    """One attempt of :func:`register_clouds` with one seed."""
+    source_name, target_name = names
     t0 = time.perf_counter()
     prep = prepare(source_xyz, target_xyz, cfg, seed, (source_name, target_name))
     T, coarse = coarse_step(prep, cfg, seed)
@@ -335,4 +455,5 @@ def register_clouds(
             prep.ps, prep.pt, challenged.T, cfg, seed, first_points=cfg.fine_first_points
         )
         prep.steps.extend(steps)
+    challenged.T = object_refine(prep, challenged.T, cfg, seed, target_name)
     return finish(prep, challenged.T, coarse, challenged, cfg, time.perf_counter() - t0)

@@ -51,6 +51,8 @@ def test_cli_register_refuses_with_exit_code_4(tmp_path: Path, capsys) -> None: 
             "register",
             str(tmp_path / "a.ply"),
             str(tmp_path / "b.ply"),
+            "--set",
+            "attempts=1",
             "--out",
             str(tmp_path / "o"),
         ]

@@ -33,7 +33,8 @@ def test_default_chain_registers_the_golden_pair() -> None:
 def test_plane_against_sphere_fails_with_fitness_and_rmse() -> None:
     rng = np.random.default_rng(0)
     with pytest.raises(RegistrationFailed) as info:
-        register_clouds(_plane(rng, 4000), _sphere(rng, 8000) * 3.0)
+        # one attempt: the message is tested here, the second search in test_attempts.py
+        register_clouds(_plane(rng, 4000), _sphere(rng, 8000) * 3.0, RegistrationConfig(attempts=1))
     msg = str(info.value)
     assert "fitness" in msg and "RMSE" in msg
     assert info.value.exit_code == 4
@@ -48,7 +49,7 @@ def test_no_overlap_fails() -> None:
     boxes = pair.source[T_TRUE.apply(pair.source)[:, 2] > 0.05]
     del rng
     with pytest.raises(RegistrationFailed, match="fitness"):
-        register_clouds(boxes, far)
+        register_clouds(boxes, far, RegistrationConfig(attempts=1))
 
 
 @pytest.mark.parametrize(

@@ -45,3 +45,32 @@ def test_a_twin_that_misses_the_photographed_object_is_no_rival() -> None:
     assert weighted_share(weights, fits_room_only) < 0.3  # by the object too: none
     assert weighted_share(weights, np.ones(len(xyz), dtype=bool)) == 1.0
     assert rival_weights(xyz, None).shape == (len(xyz), 1)
+
+
+def test_the_result_is_refined_on_the_photographed_object_at_its_own_resolution() -> None:
+    """A photo cloud of a whole room is prepared coarsely (5,000 points over the room); the
+    object's own fit is prepared finer and, started 2 % off in scale, ends near the truth."""
+    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.run import object_refine, prepare
+    from fusion.synth.interiors import room
+    from fusion.types import Sim3
+
+    rng = np.random.default_rng(3)
+    scan = room(rng).sample(rng, 400.0)
+    centre = np.median(scan, axis=0)
+    cfg = RegistrationConfig(
+        hints=HintsConfig(
+            source_up=[0.0, 0.0, 1.0], source_focus=FocusConfig(centre=centre.tolist(), radius=1.0)
+        )
+    )
+    source = scan + rng.normal(0.0, 0.003, scan.shape)
+    prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
+    T_true = prep.to_target @ prep.to_source.inverse()  # the centred frames' truth
+    T_off = Sim3(1.02, np.eye(3), np.zeros(3)) @ T_true
+    T = object_refine(prep, T_off, cfg, 0, "scan")
+    step = prep.steps[-1]
+    assert step["step"] == "object_refine"
+    assert step["resolution"] < 0.7 * max(prep.pt.voxel, prep.ps.voxel)
+    assert abs(T.scale / T_true.scale - 1.0) < 0.002
+    c = prep.ps.xyz.mean(axis=0, keepdims=True)
+    assert np.linalg.norm(T.apply(c) - T_true.apply(c)) < 0.01
