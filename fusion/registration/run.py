@@ -406,6 +406,7 @@ def register_clouds(
     attempts = cfg.attempts if cfg.coarse is not None else 1
     seeds = [seed + _ATTEMPT_SEED_STEP * k for k in range(attempts)]
     last: RegistrationFailed | None = None
+    t0 = time.perf_counter()
     for k, s in enumerate(seeds):
         try:
             outcome = register_once(source_xyz, target_xyz, cfg, s, (source_name, target_name))
@@ -415,7 +416,12 @@ def register_clouds(
                 break
             log.info("attempt %d of %d (seed %d) refused; searching again", k + 1, attempts, s)
             continue
-        outcome.result.diagnostics["attempt"] = {"number": k + 1, "of": attempts, "seed": s}
+        outcome.result.diagnostics["attempt"] = {
+            "number": k + 1,
+            "of": attempts,
+            "seed": s,
+            "time_s_all": time.perf_counter() - t0,  # the refused attempts' time included
+        }
         return outcome
     assert last is not None
     if k == 0:

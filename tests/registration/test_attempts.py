@@ -61,7 +61,9 @@ def test_a_search_refused_as_not_found_runs_again_with_another_seed(
     monkeypatch.setattr(run, "register_once", first_misses)
     out = run.register_clouds(source, target, RegistrationConfig(), seed=5)
     assert seeds == [5, 5 + 1009]
-    assert out.result.diagnostics["attempt"] == {"number": 2, "of": 3, "seed": 5 + 1009}
+    attempt = out.result.diagnostics["attempt"]
+    assert {k: attempt[k] for k in ("number", "of", "seed")} == {"number": 2, "of": 3, "seed": 1014}
+    assert attempt["time_s_all"] >= out.result.runtime_s
     T = out.result.T_target_source
     assert (T_true.inverse() @ T).rotation_angle_deg() < 0.5
     assert T.scale / T_true.scale == pytest.approx(1.0, abs=0.005)
