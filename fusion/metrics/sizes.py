@@ -112,8 +112,8 @@ class FaceFit:
         window_m: depth of the outer slab searched for the edge (deeper than strays float).
         bin_m: bin of the depth histograms.
         edge_share: the edge is in the outermost bin of the slab holding at least this share of
-            a typical bin's (the 75th percentile) points (isolated strays and small attached
-            blobs hold fewer) ...
+            a typical bin's (the 75th percentile of the bins holding points) points (isolated
+            strays and small attached blobs hold fewer) ...
         min_edge_points: ... and at least this many.
         nth: ... at its nth outermost point (one noisy point does not set it).
         face_depth_m: how far inside the edge a face, or a rounded cap, is looked for.
@@ -247,7 +247,9 @@ def outer_side(
     lo, hi = top - f.window_m, top + 2 * f.bin_m
     slab = xs[xs >= lo]
     counts, _ = np.histogram(slab, bins=np.arange(lo, hi + f.bin_m, f.bin_m))
-    typical = float(np.percentile(counts, 75))
+    # A typical bin of the surface: among the bins that hold points (the empty ones between a
+    # face and a few strays floating centimetres outside it would make 1–2 points typical).
+    typical = float(np.percentile(counts[counts > 0], 75))
     b = _outer_bin(slab, lo, hi, f.bin_m, max(f.min_edge_points, f.edge_share * typical))
     inside = np.sort(slab[slab <= b[1]]) if b is not None else np.sort(slab)
     edge = float(inside[-min(f.nth, len(inside))])
