@@ -1,10 +1,12 @@
 # The hard scene of issue 19: a whole multi-room building scanned from most of its rooms, and
-# photos of one statue in one room. With seed 19 the scan has 5 240 360 points, of which the
-# statue's are 4 039 (0.077 %); generating it took 93 s and 111 s in two runs on 2 shared
-# cores (photos 80-94 s, LiDAR 12-15 s). A registration that finds the statue with no hint
-# searches the whole building: the stages after `scene` are the demo's chain (photos → sfm →
-# dense → register onto the axis-aligned scan with no hint → metrics against the truth), and
-# registration.json's `coarse:upright_fpfh` step is the time spent finding the statue.
+# photos of one statue in one room. With seed 19 the scan has 5 240 907 points, of which the
+# statue's are 4 956 (0.095 %); generating it took 193 s on 2 shared cores. A registration that
+# finds the statue with no hint searches the whole building: the stages after `scene` are the
+# demo's chain (photos → sfm → dense → register onto the axis-aligned scan with no hint →
+# metrics against the truth), and registration.json's `coarse:upright_fpfh` step and its
+# `attempt.time_s_all` are the time spent finding the statue. The statue stands off its room's
+# centre: at the centre of the rectangular room (-3.5, 4.75) its half-turned twin fitted the
+# statue and the room at 99.4 % of the right alignment, a true ambiguity, and was refused.
 #
 # Plan (building frame: origin at the floor's centre, x along the 30 m length, y along the
 # 16 m width; the LiDAR file has the building turned by yaw_deg):
