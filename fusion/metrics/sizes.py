@@ -124,6 +124,8 @@ class FaceFit:
         min_face_points: fewer face points than this: no face.
         flat_m: a face's points (10th to 90th percentile of their depth) lie within this; a
             rounded top (its points' normals also near the axis) is deeper and is an edge.
+        max_gap_m: points beyond an empty stretch this deep outside the slab's fullest bin
+            are strays, not the side.
     """
 
     k: int = 16
@@ -139,6 +141,7 @@ class FaceFit:
     face_share: float = 0.2
     min_face_points: int = 10
     flat_m: float = 0.008
+    max_gap_m: float = 0.015
 
 
 def local_planes(xyz: ArrayLike, k: int = 16) -> tuple[F64, F64]:
@@ -196,6 +199,22 @@ def _outer_bin(
     return None if len(full) == 0 else (float(edges[full[-1]]), float(edges[full[-1] + 1]))
 
 
+def _attached(x: F64, lo: float, hi: float, bin_m: float, max_gap_m: float) -> F64:
+    """The values of ``x`` (an outer slab, in [lo, hi)) up to the first empty stretch of at
+    least ``max_gap_m`` outwards of its fullest bin: points beyond such a gap float off the
+    surface (a few strays centimetres outside a face), however many bins they fill."""
+    counts, edges = np.histogram(x, bins=np.arange(lo, hi + bin_m, bin_m))
+    if len(counts) == 0 or counts.max() == 0:
+        return x
+    gap_bins = max(1, round(max_gap_m / bin_m))
+    run = 0
+    for j in range(int(np.argmax(counts)) + 1, len(counts)):
+        run = run + 1 if counts[j] == 0 else 0
+        if run >= gap_bins:
+            return x[x < edges[j - run + 1]]
+    return x
+
+
 def _cap_apex(lateral: F64, x: F64, max_rms_m: float) -> float | None:
     """The outermost point of a rounded cap: the maximum of the quadratic surface
     x = f(lateral) fitted to the cap's points ((M, 2) lateral coordinates, (M,) depths), or
@@ -245,7 +264,7 @@ def outer_side(
     nx = np.asarray(along, dtype=np.float64)
     top = float(np.sort(xs)[-min(f.nth, len(xs))])
     lo, hi = top - f.window_m, top + 2 * f.bin_m
-    slab = xs[xs >= lo]
+    slab = _attached(xs[xs >= lo], lo, hi, f.bin_m, f.max_gap_m)
     counts, _ = np.histogram(slab, bins=np.arange(lo, hi + f.bin_m, f.bin_m))
     # A typical bin of the surface: among the bins that hold points (the empty ones between a
     # face and a few strays floating centimetres outside it would make 1–2 points typical).
