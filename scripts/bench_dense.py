@@ -18,7 +18,9 @@ the truth frame (the SfM clouds by the similarity of the SfM camera centres to t
 and scored on the target object as ETH3D does: accuracy = share of points within 5 cm of the
 object's box that lie within τ of any true surface; completeness = share of the object's
 camera-visible surface samples within τ of the cloud; F-score at τ = 0.25, 0.5, 1 and 2 % of
-the object's largest side.
+the object's largest side. For fusion it also prints where the time went (from the run's
+dense_summary.json): the median CPU seconds of one depth map's steps (the sweep, the
+refinement at each pyramid level, 0 = full size) and the run's stages.
 
 fountain-P11 (`--set fountain`; ../shared/data/sfm_strecha_fountain_P11, 11 photos 3072×2048
 with metric ground-truth cameras; skipped when the folder is absent): fusion's SfM with its
@@ -82,6 +84,7 @@ def _cpu():  # CPU seconds of this process's threads, but for the resource monit
 _FUSION = (
     _CPU
     + """
+import numpy as np
 from fusion.config import ExecutorConfig
 from fusion.dense import DenseOptions, run_dense
 opts = DenseOptions.model_validate({options!r})
@@ -92,7 +95,12 @@ r = run_dense({sfm!r}, {out!r}, opts, executor=ExecutorConfig(workers=2), progre
 cpu = (_cpu() - c0 + sum(s.get('cpu_s', 0.0) for s in r.summary['per_image'])
        + r.summary['timings_s']['prepare_cpu'])
 result.update(points=r.summary['points'], time_s=r.summary['time_s'], cloud=str(r.cloud),
-              cpu_s=cpu)
+              cpu_s=cpu, timings_s=r.summary['timings_s'])
+# Median CPU seconds of each step of one depth map (sweep, refinement per pyramid level).
+steps = [s['steps_cpu_s'] for s in r.summary['per_image'] if 'steps_cpu_s' in s]
+result['depth_map_cpu_s'] = {{k: float(np.median([s[k] for s in steps])) for k in steps[0]}}
+result['depth_map_cpu_s']['total'] = float(np.median(
+    [s['cpu_s'] for s in r.summary['per_image'] if 'cpu_s' in s]))
 """
 )
 
@@ -258,6 +266,11 @@ def demo(args: argparse.Namespace, work: Path) -> dict[str, Any]:
         f"object's surface {truth.visible_share:.2f}"
     )
     print_table(rows, cols)
+    if "fusion" in timed:
+        run = raw["fusion"]["run"]
+        steps = ", ".join(f"{k} {v:.2f}" for k, v in run["depth_map_cpu_s"].items())
+        stages = ", ".join(f"{k} {v:.1f}" for k, v in run["timings_s"].items())
+        print(f"fusion, one depth map (median CPU s): {steps}; run (s): {stages}")
     if "fusion" in timed and "sgbm" in timed:
         f, g = raw["fusion"]["run"]["wall_s_rounds"], raw["sgbm"]["run"]["wall_s_rounds"]
         ratios = [a / b for a, b in zip(f, g)]

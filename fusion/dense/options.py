@@ -37,20 +37,29 @@ class DenseOptions(StrictModel):
     reference image widened by this fraction of its extent on each side."""
     plane_families: Literal["fronto", "fronto+dominant"] = "fronto+dominant"
     """Plane normals swept: `fronto` (fronto-parallel only) or `fronto+dominant`, which adds
-    planes parallel to the sparse cloud's dominant plane (typically the floor, seen at grazing
-    angles, where fronto-parallel windows match badly)."""
+    `num_plane_offsets` planes parallel to the sparse cloud's dominant plane (typically the
+    floor, seen at grazing angles, where fronto-parallel windows match badly)."""
+    num_plane_offsets: int = Field(default=32, ge=2)
+    """Planes of the dominant plane's family (`fronto+dominant`), evenly spaced over the
+    offsets of the sparse points it sees (the refinement that follows searches between them)."""
     window_px: int = Field(default=7, ge=3)
     """Side of the square NCC matching window in pixels (odd)."""
     pyramid_levels: int = Field(default=2, ge=0, le=4)
     """The plane sweep runs on images 2**this times smaller; each finer level then refines
     the upsampled depth map (more levels: faster, but thin parts may be lost)."""
-    refine_steps: int = Field(default=4, ge=1)
+    refine_steps: int = Field(default=3, ge=1)
     """Refinement searches ±this many steps in inverse depth around each pixel's depth (a step
-    is half the previous pass's)."""
-    refine_passes: int = Field(default=2, ge=1)
+    is half the previous pass's); at full size `full_size_steps` when there is a pyramid."""
+    refine_passes: int = Field(default=1, ge=1)
     """Refinement passes at each finer level (the windows follow the smoothed depth map of
     the previous pass, so slanted surfaces match)."""
-    max_cost: float = Field(default=0.5, gt=0.0, le=2.0)
+    full_size_passes: int = Field(default=1, ge=1)
+    """Refinement passes at full size, when the sweep runs on a smaller level (one costs about
+    as much as the sweep and all the passes below it together)."""
+    full_size_steps: int = Field(default=3, ge=1)
+    """Refinement at full size searches ±this many steps (each pass half the previous one's
+    step, as below)."""
+    max_cost: float = Field(default=0.6, gt=0.0, le=2.0)
     """Pixels whose matching cost (1 − NCC, 0..2) stays above this get no depth."""
     min_consistent_views: int = Field(default=2, ge=1)
     """A pixel's depth is kept when at least this many other views agree with it (so every

@@ -69,12 +69,15 @@ class DenseResult:
 
 @dataclass
 class PreparedView:
-    """A view at the dense resolution: its undistorted image file and pinhole camera."""
+    """A view at the dense resolution: its undistorted image file, the same image's grey
+    intensities as stereo reads them (``.npy``, uint8: decoded once here rather than in each
+    of the depth maps that use the view) and its pinhole camera."""
 
     image: Path
     K: F64
     R_cam_world: F64
     t_cam_world: F64
+    grey: Path
 
 
 @dataclass
@@ -111,6 +114,8 @@ def stereo_params(options: DenseOptions) -> StereoParams:
         levels=options.pyramid_levels,
         refine_steps=options.refine_steps,
         refine_passes=options.refine_passes,
+        full_size_passes=options.full_size_passes,
+        full_size_steps=options.full_size_steps,
         # Depth maps are cached uncut: max_cost is applied when they are fused, so changing it
         # reuses every cached map.
         max_cost=2.0,
@@ -118,10 +123,8 @@ def stereo_params(options: DenseOptions) -> StereoParams:
 
 
 def _grey(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise OSError(f"cannot read the undistorted image {path}")
-    return img.astype(np.float32) / np.float32(255.0)
+    """(H, W) float32 intensities 0..1 of a prepared view's grey ``.npy``."""
+    return np.load(path).astype(np.float32) / np.float32(255.0)
 
 
 def compute_depth(task: DepthTask) -> dict[str, Any]:
@@ -129,7 +132,7 @@ def compute_depth(task: DepthTask) -> dict[str, Any]:
     if task.single_thread:
         cv2.setNumThreads(1)
     t0, c0 = time.perf_counter(), time.process_time()
-    stereo = [StereoView(_grey(v.image), v.K, v.R_cam_world, v.t_cam_world) for v in task.views]
+    stereo = [StereoView(_grey(v.grey), v.K, v.R_cam_world, v.t_cam_world) for v in task.views]
     dm = estimate_depth(stereo[0], stereo[1:], task.families, task.params)
     normal = depth_normals(dm.depth, task.views[0].K)
     save_depth(task.out, task.key, dm.depth, dm.cost, normal)
@@ -138,6 +141,7 @@ def compute_depth(task: DepthTask) -> dict[str, Any]:
         "valid_fraction": float((dm.depth > 0).mean()),
         "time_s": time.perf_counter() - t0,
         "cpu_s": time.process_time() - c0,
+        "steps_cpu_s": dm.cpu_s,
         "cached": False,
     }
 
@@ -167,7 +171,14 @@ def _prepare_one(job: _PrepareJob) -> tuple[PreparedView, float]:
     with atomic_path(job.out) as tmp:
         if not cv2.imwrite(str(tmp), rgb[:, :, ::-1]):
             raise OSError(f"cannot write {tmp}")
-    return PreparedView(job.out, K, job.R_cam_world, job.t_cam_world), time.process_time() - c0
+    grey = cv2.imread(str(job.out), cv2.IMREAD_GRAYSCALE)  # as decoding the image gives it
+    if grey is None:
+        raise OSError(f"cannot read the undistorted image {job.out}")
+    grey_path = job.out.with_suffix(".grey.npy")
+    with atomic_path(grey_path) as tmp, tmp.open("wb") as f:
+        np.save(f, grey)
+    view = PreparedView(job.out, K, job.R_cam_world, job.t_cam_world, grey_path)
+    return view, time.process_time() - c0
 
 
 def prepare_images(
@@ -235,7 +246,13 @@ def plan_tasks(
             log.warning("%s: no source views or sparse points; no depth map", view.name)
             continue
         families = plane_families(
-            scene, i, near_far, options.num_depths, options.depth_margin, plane
+            scene,
+            i,
+            near_far,
+            options.num_depths,
+            options.depth_margin,
+            plane,
+            options.num_plane_offsets,
         )
         views = [prepared[i]] + [prepared[j] for j in choice.sources]
         key = task_key(

@@ -19,8 +19,9 @@ All arrays are per image, vectorised over pixels; memory is a few images' worth 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -30,6 +31,15 @@ from fusion.types import F64
 F32 = np.ndarray
 _INVALID = 2.0
 _EPS = 1e-4
+_OUTSIDE = -float(2**24)
+"""The value of warped samples outside the source image. Interpolated with in-range
+intensities (0..1) at any weight OpenCV's bilinear taps can take (≥ 1/1024), it stays below
+−16,000, so any window up to 127 px wide that holds one has a negative mean (and its squares
+stay well inside float32)."""
+_FAR_OUT = -1e7
+"""A source pixel coordinate far outside any image."""
+_BAND_PX = 65536
+"""Pixels per band of rows in a refinement pass (see :func:`_band_rows`)."""
 
 
 @dataclass
@@ -50,10 +60,6 @@ class StereoView:
 
     def __post_init__(self) -> None:
         self.grey = np.ascontiguousarray(self.grey, dtype=np.float32)
-        # Warped with the image, bilinearly: 255 where every tap that carries weight lies
-        # inside the image (a uint8 mask warps several times faster than a second float
-        # channel of the image would).
-        self.coverage = np.full(self.grey.shape, 255, np.uint8)
 
     def scaled(self, level: int) -> StereoView:
         """The view ``2**level`` times smaller (image by area averaging, intrinsics to match)."""
@@ -81,6 +87,8 @@ class StereoParams:
     levels: int = 1
     refine_steps: int = 4
     refine_passes: int = 2
+    full_size_passes: int = 1
+    full_size_steps: int = 3
     max_cost: float = 0.5
 
 
@@ -91,10 +99,13 @@ class DepthMap:
     Attributes:
         depth: (H, W) float32 depth along the camera's z axis (SfM units), 0 where unknown.
         cost: (H, W) float32 matching cost 1 − NCC (0..2) of the depth.
+        cpu_s: CPU seconds of each step: ``sweep``, then ``refine_L`` per pyramid level L
+            (0: full size).
     """
 
     depth: F32
     cost: F32
+    cpu_s: dict[str, float] = field(default_factory=dict)
 
 
 def relative_pose(ref: StereoView, src: StereoView) -> tuple[F64, F64]:
@@ -103,48 +114,83 @@ def relative_pose(ref: StereoView, src: StereoView) -> tuple[F64, F64]:
     return R, src.t_cam_world - R @ ref.t_cam_world
 
 
+def _box_kernel(window_px: int) -> F32:
+    """(window_px, 1) float32 taps of a normalised box filter, for ``cv2.sepFilter2D``."""
+    return np.full((window_px, 1), 1.0 / window_px, np.float32)
+
+
+def _box(img: F32, kernel: F32, dst: F32 | None = None) -> F32:
+    """Mean over each pixel's square window (borders reflected, as ``cv2.boxFilter``'s).
+
+    A separable filter rather than ``cv2.boxFilter``: it sums each window directly (so a
+    sample far out of range spoils only the windows holding it, not the rest of the row as a
+    running sum would) and runs faster on float32."""
+    return cv2.sepFilter2D(img, cv2.CV_32F, kernel, kernel, dst=dst)
+
+
+@dataclass
 class _NccRef:
-    """The reference image's window statistics, shared by every hypothesis."""
+    """The reference image's window statistics, shared by every hypothesis: of the whole
+    image (:meth:`of`), or of a band of its rows (:meth:`rows`). All (h, W) float32.
 
-    def __init__(self, grey: F32, window_px: int) -> None:
-        self.ksize = (window_px, window_px)
-        self.kernel = np.ones(self.ksize, np.uint8)
-        self.grey = grey
-        self.mean = cv2.boxFilter(grey, -1, self.ksize)
-        var = cv2.boxFilter(grey * grey, -1, self.ksize) - self.mean * self.mean
-        self.inv_std = (1.0 / (np.sqrt(np.maximum(var, 0.0)) + np.float32(_EPS))).astype(np.float32)
-        self._buf = [np.empty(grey.shape, np.float32) for _ in range(4)]
-        self._mask = np.empty(grey.shape, np.uint8)
+    Attributes:
+        kernel: the box filter's taps (:func:`_box_kernel`).
+        grey: the reference intensities.
+        mean: their window means.
+        inv_std: 1 / (their window standard deviation + ε).
+    """
 
-    def cost(self, warped: F32, inside: np.ndarray) -> F32:
-        """1 − NCC of each pixel's window with the warped source ``warped`` (H, W); windows
-        not wholly ``inside`` (H, W) uint8, non-zero where the warped pixel lies inside the
-        source image) cost 2.
+    kernel: F32
+    grey: F32
+    mean: F32
+    inv_std: F32
+
+    def __post_init__(self) -> None:
+        self._buf = [np.empty(self.grey.shape, np.float32) for _ in range(4)]
+        self._invalid = np.full(self.grey.shape, _INVALID, np.float32)
+
+    @staticmethod
+    def of(grey: F32, window_px: int) -> _NccRef:
+        """The statistics of ``grey`` (H, W) over ``window_px`` square windows."""
+        kernel = _box_kernel(window_px)
+        mean = _box(grey, kernel)
+        var = _box(grey * grey, kernel) - mean * mean
+        inv_std = (1.0 / (np.sqrt(np.maximum(var, 0.0)) + np.float32(_EPS))).astype(np.float32)
+        return _NccRef(kernel, grey, mean, inv_std)
+
+    def rows(self, lo: int, hi: int) -> _NccRef:
+        """The statistics of rows ``lo:hi`` (the windows of their outer rows are the whole
+        image's, so costs there are exact wherever the warped band covers their windows)."""
+        return _NccRef(self.kernel, self.grey[lo:hi], self.mean[lo:hi], self.inv_std[lo:hi])
+
+    def cost(self, warped: F32) -> F32:
+        """1 − NCC of each pixel's window with the warped source ``warped`` (H, W), whose
+        samples outside the source image are :data:`_OUTSIDE` (a window holding any costs 2).
 
         This runs once per hypothesis and source view: it works in place in buffers of its
-        own (allocating and faulting in fresh arrays would cost as much as the arithmetic),
-        so the array returned is overwritten by the next call."""
-        k = self.ksize
+        own, with OpenCV's element-wise operations (allocating and faulting in fresh arrays, or
+        numpy's masked copies, would cost as much as the arithmetic), so the array returned is
+        overwritten by the next call."""
+        k = self.kernel
         mean, sq, cov, t = self._buf
-        cv2.boxFilter(warped, -1, k, dst=mean)
+        _box(warped, k, dst=mean)
         cv2.multiply(warped, warped, dst=t)
-        cv2.boxFilter(t, -1, k, dst=sq)
+        _box(t, k, dst=sq)
         cv2.multiply(warped, self.grey, dst=t)
-        cv2.boxFilter(t, -1, k, dst=cov)
-        np.multiply(mean, mean, out=t)
-        np.subtract(sq, t, out=sq)  # the window's variance
-        np.maximum(sq, 0.0, out=sq)
-        np.sqrt(sq, out=sq)
-        np.add(sq, np.float32(_EPS), out=sq)
-        np.multiply(mean, self.mean, out=t)
-        np.subtract(cov, t, out=cov)
-        np.multiply(cov, self.inv_std, out=cov)
-        np.divide(cov, sq, out=cov)  # NCC
+        _box(t, k, dst=cov)
+        # A window holding an outside sample has a negative mean (see _OUTSIDE).
+        outside = np.less(mean, 0.0).view(np.uint8)
+        cv2.multiply(mean, mean, dst=t)
+        cv2.subtract(sq, t, dst=sq)  # the window's variance
+        cv2.max(sq, 0.0, dst=sq)
+        cv2.sqrt(sq, dst=sq)
+        cv2.add(sq, _EPS, dst=sq)
+        cv2.multiply(mean, self.mean, dst=t)
+        cv2.subtract(cov, t, dst=cov)
+        cv2.multiply(cov, self.inv_std, dst=cov)
+        cv2.divide(cov, sq, dst=cov)  # NCC
         np.subtract(np.float32(1.0), cov, out=cov)
-        # OpenCV's box filter keeps running sums, so samples outside the source are masked
-        # here rather than set to NaN (a NaN would spread along the whole row).
-        cv2.erode(inside, self.kernel, dst=self._mask)
-        cov[self._mask == 0] = _INVALID
+        cv2.copyTo(self._invalid, outside, cov)
         return cov
 
 
@@ -159,40 +205,54 @@ class _BestK:
         """Merge ``cost`` into the sorted slots (``cost`` is overwritten)."""
         c = cost
         for i, s in enumerate(self.slots):
-            lo = np.minimum(s, c, out=self._spare)
-            np.maximum(s, c, out=c)
-            self.slots[i], self._spare = lo, s
+            cv2.min(s, c, dst=self._spare)
+            cv2.max(s, c, dst=c)
+            self.slots[i], self._spare = self._spare, s
 
-    def mean(self) -> F32:
-        out = self.slots[0].copy()
+    def mean(self, dst: F32) -> F32:
+        """The mean of the slots, written into ``dst``."""
+        np.copyto(dst, self.slots[0])
         for s in self.slots[1:]:
-            out += s
-        out *= np.float32(1.0 / len(self.slots))
-        return out
+            cv2.add(dst, s, dst=dst)
+        cv2.multiply(dst, 1.0 / len(self.slots), dst=dst)
+        return dst
 
 
 class _Argmin:
     """Winner-take-all over a stream of cost maps, keeping the neighbours' costs of the winner
-    for a parabola (sub-step interpolation)."""
+    for a parabola (sub-step interpolation).
+
+    Masked updates go through ``cv2.copyTo``: numpy's ``copyto(where=)`` of a speckled mask
+    costs some 30 times as much."""
 
     def __init__(self, shape: tuple[int, ...]) -> None:
         self.best = np.full(shape, np.inf, np.float32)
-        self.index = np.zeros(shape, np.int32)
+        self.index = np.zeros(shape, np.float32)
         self.before = np.full(shape, np.inf, np.float32)
         self.after = np.full(shape, np.inf, np.float32)
-        self._last: F32 | None = None
+        self._inf = np.full(shape, np.inf, np.float32)
+        self._j_map = np.empty(shape, np.float32)
+        self._costs = [np.empty(shape, np.float32) for _ in range(2)]
         self._j = 0
 
+    def slot(self) -> F32:
+        """A buffer for the next cost map (the last one added is kept as its ``before``)."""
+        return self._costs[self._j % 2]
+
     def add(self, cost: F32) -> None:
+        """Add the cost map of hypothesis ``j`` (0, 1, ...: the number of maps before it)."""
         j = self._j
         if j > 0:
-            np.copyto(self.after, cost, where=self.index == j - 1)
-        better = cost < self.best
-        np.copyto(self.best, cost, where=better)
-        np.copyto(self.index, j, where=better)
-        np.copyto(self.before, np.inf if self._last is None else self._last, where=better)
-        np.copyto(self.after, np.inf, where=better)
-        self._last = cost
+            cv2.copyTo(cost, np.equal(self.index, j - 1).view(np.uint8), self.after)
+        better = cv2.compare(cost, self.best, cv2.CMP_LT)
+        cv2.copyTo(cost, better, self.best)
+        self._j_map.fill(j)
+        cv2.copyTo(self._j_map, better, self.index)
+        if j > 0:
+            cv2.copyTo(self._costs[(j - 1) % 2], better, self.before)
+        cv2.copyTo(self._inf, better, self.after)
+        if cost is not self._costs[j % 2]:
+            np.copyto(self._costs[j % 2], cost)
         self._j = j + 1
 
     def offset(self) -> F32:
@@ -204,10 +264,12 @@ class _Argmin:
         return np.clip(off, -0.5, 0.5).astype(np.float32)
 
 
-def _plane_homography(ref: StereoView, src: StereoView, n_ref: F64, c: float) -> F64:
-    """Homography ref pixel → src pixel induced by the plane ``n_ref · x_ref = c``."""
+def _plane_homographies(ref: StereoView, src: StereoView, n_ref: F64) -> tuple[F64, F64]:
+    """(H_inf, E): the homography ref pixel → src pixel induced by the plane
+    ``n_ref · x_ref = c`` is ``H_inf + E / c`` (both (3, 3))."""
     R, t = relative_pose(ref, src)
-    return src.K @ (R + np.outer(t, n_ref) / c) @ np.linalg.inv(ref.K)
+    Ki = np.linalg.inv(ref.K)
+    return src.K @ R @ Ki, np.outer(src.K @ t, n_ref @ Ki)
 
 
 def _pixel_rays(view: StereoView) -> F64:
@@ -218,13 +280,13 @@ def _pixel_rays(view: StereoView) -> F64:
     return np.stack([Ki[i, 0] * u + Ki[i, 1] * v + Ki[i, 2] for i in range(3)], axis=-1)
 
 
-def _warp_plane(src: StereoView, H: F64, size: tuple[int, int]) -> tuple[F32, np.ndarray]:
-    """The source image and its coverage (255: wholly inside) warped into the reference by
-    the homography ``H`` (reference pixel → source pixel)."""
+def _warp_plane(src: StereoView, H: F64, size: tuple[int, int]) -> F32:
+    """The source image warped into the reference by the homography ``H`` (reference pixel →
+    source pixel); samples outside the source are :data:`_OUTSIDE`."""
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    warped = cv2.warpPerspective(src.grey, H, size, flags=flags, borderValue=0.0)
-    cover = cv2.warpPerspective(src.coverage, H, size, flags=flags, borderValue=0)
-    return warped, (cover == 255).view(np.uint8)
+    return cv2.warpPerspective(
+        src.grey, H, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=_OUTSIDE
+    )
 
 
 def sweep_family(
@@ -240,19 +302,19 @@ def sweep_family(
         (depth, cost): (H, W) float32 depth of the best plane (interpolated between planes;
         0 where the pixel's ray does not meet the planes in front) and its cost.
     """
-    ncc = _NccRef(ref.grey, params.window_px)
+    ncc = _NccRef.of(ref.grey, params.window_px)
     shape = ref.grey.shape
     h, w = shape
     wta = _Argmin(shape)
     k = min(params.best_k, len(sources))
+    homographies = [_plane_homographies(ref, src, n_ref) for src in sources]
     for c in offsets:
         agg = _BestK(shape, k)
-        for src in sources:
-            H = _plane_homography(ref, src, n_ref, float(c))
-            agg.add(ncc.cost(*_warp_plane(src, H, (w, h))))
-        wta.add(agg.mean())
+        for src, (H_inf, E) in zip(sources, homographies):
+            agg.add(ncc.cost(_warp_plane(src, H_inf + E / c, (w, h))))
+        wta.add(agg.mean(wta.slot()))
     step = np.diff(offsets).mean() if len(offsets) > 1 else 0.0
-    c_best = offsets[wta.index] + wta.offset() * step
+    c_best = offsets[wta.index.astype(np.int32)] + wta.offset() * step
     rays = _pixel_rays(ref)
     denom = rays[..., 0] * n_ref[0] + rays[..., 1] * n_ref[1] + rays[..., 2] * n_ref[2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -264,49 +326,61 @@ def sweep_family(
 
 @dataclass
 class _DepthWarp:
-    """The source pixel of each reference pixel's point at inverse depth ρ is
-    ``(A[0] + b[0] ρ, A[1] + b[1] ρ) / (A[2] + b[2] ρ)``: A (3, H, W) float32, b (3,).
+    """Where each reference pixel's window samples a source at the hypotheses of a refinement
+    pass: the source pixel of the point at inverse depth ``ρ0 + j Δ`` (``ρ0`` the pixel's
+    start, ``Δ`` its step) is ``(x0 + j gx, y0 + j gy)``.
 
-    Written in inverse depth, a hypothesis costs one multiply-add per coordinate. Pixels
-    without a depth have A = 0 and are given ρ = 1: they sample the epipole, as depth 0 did."""
+    That is the first-order expansion of the exact, rational map in ρ about ρ0: its relative
+    error grows as ``j Δ / ρ0`` times the source's depth change ratio, under 10⁻³ of the
+    displacement over a pass's few steps (each a fraction of the sweep's inverse-depth spacing).
+    So each hypothesis costs two multiply-adds and the remap; x0, gx, y0, gy are (H, W) float32.
+    Pixels whose start point lies behind the source sample outside it."""
 
     src: StereoView
-    A: list[F32]
-    b: list[float]
+    x0: F32
+    gx: F32
+    y0: F32
+    gy: F32
 
     @staticmethod
-    def of(ref: StereoView, src: StereoView, valid: np.ndarray) -> _DepthWarp:
+    def of(ref: StereoView, src: StereoView, rho0: F32, step: F32) -> _DepthWarp:
+        """The maps of ``src`` about inverse depths ``rho0`` with steps ``step`` (H, W)."""
         R, t = relative_pose(ref, src)
-        # A = K_src R K_ref⁻¹ (u, v, 1): affine in the pixel coordinates.
+        # The point at inverse depth ρ, times ρ, in the source's homogeneous pixels:
+        # K_src R K_ref⁻¹ (u, v, 1) + K_src t ρ: affine in the pixel coordinates and in ρ.
         M = (src.K @ R @ np.linalg.inv(ref.K)).astype(np.float32)
+        b = [float(x) for x in src.K @ t]
         h, w = ref.grey.shape
         u = np.arange(w, dtype=np.float32)
         v = np.arange(h, dtype=np.float32)
-        A = [
-            np.add.outer(np.float32(M[i, 1]) * v + np.float32(M[i, 2]), M[i, 0] * u)
-            for i in range(3)
-        ]
-        if not valid.all():
-            for a in A:
-                a[~valid] = 0.0
-        return _DepthWarp(src, A, [float(x) for x in src.K @ t])
+        num = []
+        for i in range(3):
+            a = np.add.outer(M[i, 1] * v + M[i, 2], M[i, 0] * u)
+            num.append(cv2.scaleAdd(rho0, b[i], a, dst=a))
+        behind = num[2] <= 0
+        inv_den = cv2.divide(1.0, cv2.max(num[2], 1e-12))
+        maps = []
+        for i in range(2):
+            x0 = cv2.multiply(num[i], inv_den, dst=num[i])
+            # dx/dρ = (b_i − x0 b_2) / den, times the step.
+            g = cv2.multiply(cv2.addWeighted(x0, -b[2], x0, 0.0, b[i]), inv_den)
+            cv2.multiply(g, step, dst=g)
+            x0[behind] = _FAR_OUT
+            g[behind] = 0.0
+            maps += [x0, g]
+        return _DepthWarp(src, *maps)
 
-    def warp(self, rho: F32, buf: list[F32]) -> tuple[F32, np.ndarray]:
-        """Source intensities (H, W) at each reference pixel's point at inverse depth ``rho``,
-        and where that point is in front of the source and inside its image (uint8 0/1).
-        Computed in the four (H, W) float32 arrays ``buf`` (the intensities are one)."""
-        A, b = self.A, self.b
-        den, mx, my, warped = buf
-        cv2.scaleAdd(rho, b[2], A[2], dst=den)  # the point's depth in the source, times ρ
-        inside = den > 0
-        np.maximum(den, np.float32(1e-12), out=den)
-        np.reciprocal(den, out=den)
-        cv2.scaleAdd(rho, b[0], A[0], dst=mx)
-        np.multiply(mx, den, out=mx)
-        cv2.scaleAdd(rho, b[1], A[1], dst=my)
-        np.multiply(my, den, out=my)
-        h, w = self.src.grey.shape
-        inside &= (mx >= 0) & (mx <= w - 1) & (my >= 0) & (my <= h - 1)
+    def rows(self, lo: int, hi: int) -> _DepthWarp:
+        """The maps of reference rows ``lo:hi``."""
+        return _DepthWarp(self.src, self.x0[lo:hi], self.gx[lo:hi], self.y0[lo:hi], self.gy[lo:hi])
+
+    def warp(self, j: int, buf: list[F32]) -> F32:
+        """Source intensities (h, W) at each reference pixel's point at hypothesis ``j``
+        (:data:`_OUTSIDE` where that lies outside the source image), computed in the three
+        (h, W) float32 arrays ``buf`` (the intensities are the last)."""
+        mx, my, warped = buf
+        cv2.scaleAdd(self.gx, float(j), self.x0, dst=mx)
+        cv2.scaleAdd(self.gy, float(j), self.y0, dst=my)
         cv2.remap(
             self.src.grey,
             mx,
@@ -314,9 +388,34 @@ class _DepthWarp:
             cv2.INTER_LINEAR,
             dst=warped,
             borderMode=cv2.BORDER_CONSTANT,
-            borderValue=0,
+            borderValue=_OUTSIDE,
         )
-        return warped, inside.view(np.uint8)
+        return warped
+
+
+def _band_rows(height: int, width: int, margin: int) -> list[tuple[int, int, int, int]]:
+    """Bands of rows a refinement pass works on one at a time, as (lo, r0, r1, hi): rows
+    ``r0:r1`` are computed from the warped rows ``lo:hi`` (``margin`` more on each side, for
+    the windows). A band's few dozen arrays fit in the CPU's cache where a whole image's do not,
+    which makes each operation on them about twice as fast."""
+    step = max(1, _BAND_PX // width)
+    return [
+        (max(r0 - margin, 0), r0, min(r0 + step, height), min(r0 + step + margin, height))
+        for r0 in range(0, height, step)
+    ]
+
+
+def _search(ncc: _NccRef, warps: Sequence[_DepthWarp], k: int, steps: int) -> _Argmin:
+    """The best of the hypotheses ``−steps..steps`` of each pixel of one band of rows."""
+    shape = ncc.grey.shape
+    wta = _Argmin(shape)
+    buf = [np.empty(shape, np.float32) for _ in range(3)]
+    for j in range(-steps, steps + 1):
+        agg = _BestK(shape, k)
+        for wp in warps:
+            agg.add(ncc.cost(wp.warp(j, buf)))
+        wta.add(agg.mean(wta.slot()))
+    return wta
 
 
 def refine_depth(
@@ -325,29 +424,31 @@ def refine_depth(
     depth: F32,
     step_inv: float,
     params: StereoParams,
+    steps: int | None = None,
 ) -> tuple[F32, F32]:
-    """Search ``±refine_steps`` offsets of ``step_inv`` in inverse depth around ``depth``
-    (pixels with depth 0 stay 0); returns the refined (depth, cost)."""
-    ncc = _NccRef(ref.grey, params.window_px)
+    """Search ``±steps`` (default ``params.refine_steps``) offsets of ``step_inv`` in inverse
+    depth around ``depth`` (pixels with depth 0 stay 0); returns the refined (depth, cost)."""
+    ncc = _NccRef.of(ref.grey, params.window_px)
     valid = depth > 0
-    warps = [_DepthWarp.of(ref, src, valid) for src in sources]
+    # Pixels without a depth sample one point (inverse depth 1) at every hypothesis; their
+    # windows still take part in their neighbours' costs.
     inv0 = np.where(valid, 1.0 / np.where(valid, depth, 1.0), 1.0).astype(np.float32)
     step = np.where(valid, np.float32(step_inv), 0.0).astype(np.float32)
-    shape = depth.shape
-    wta = _Argmin(shape)
+    warps = [_DepthWarp.of(ref, src, inv0, step) for src in sources]
     k = min(params.best_k, len(sources))
-    n = params.refine_steps
-    buf = [np.empty(shape, np.float32) for _ in range(4)]
-    for j in range(-n, n + 1):
-        rho = np.maximum(cv2.scaleAdd(step, float(j), inv0), np.float32(1e-9))
-        agg = _BestK(shape, k)
-        for wp in warps:
-            agg.add(ncc.cost(*wp.warp(rho, buf)))
-        wta.add(agg.mean())
-    inv = inv0 + ((wta.index - n) + wta.offset()) * np.float32(step_inv)
+    n = params.refine_steps if steps is None else steps
+    h, w = depth.shape
+    offset = np.empty((h, w), np.float32)
+    best = np.empty((h, w), np.float32)
+    for lo, r0, r1, hi in _band_rows(h, w, params.window_px // 2):
+        wta = _search(ncc.rows(lo, hi), [wp.rows(lo, hi) for wp in warps], k, n)
+        keep = slice(r0 - lo, r1 - lo)
+        offset[r0:r1] = (wta.index[keep] - n) + wta.offset()[keep]
+        best[r0:r1] = wta.best[keep]
+    inv = inv0 + offset * np.float32(step_inv)
     ok = valid & (inv > 0)
     out = np.where(ok, 1.0 / np.where(ok, inv, 1.0), 0.0).astype(np.float32)
-    return out, np.where(ok, wta.best, _INVALID).astype(np.float32)
+    return out, np.where(ok, best, _INVALID).astype(np.float32)
 
 
 def smooth_depth(depth: F32, sigma_px: float = 1.0) -> F32:
@@ -395,6 +496,7 @@ def estimate_depth(
         ``params.max_cost`` get depth 0.
     """
     level = params.levels
+    cpu = {"sweep": -time.process_time()}
     ref_l = ref.scaled(level)
     srcs_l = [s.scaled(level) for s in sources]
     depth: F32 | None = None
@@ -408,17 +510,38 @@ def estimate_depth(
             depth = np.where(better, d, depth)
             cost = np.where(better, c, cost)
     assert depth is not None and cost is not None
+    cpu["sweep"] += time.process_time()
     step = _inverse_step(families[0][1])
-    for lvl in range(level, -1, -1):
+    for lvl, passes, steps in refinement_schedule(params):
+        cpu[f"refine_{lvl}"] = -time.process_time()
         ref_i = ref.scaled(lvl)
         srcs_i = srcs_l if lvl == level else [s.scaled(lvl) for s in sources]
         if depth.shape != ref_i.grey.shape:
             depth = _upsample(depth, ref_i.grey.shape)
-        for _ in range(params.refine_passes if lvl < level or level == 0 else 1):
+        for _ in range(passes):
             step /= 2.0
-            depth, cost = refine_depth(ref_i, srcs_i, smooth_depth(depth), step, params)
+            depth, cost = refine_depth(ref_i, srcs_i, smooth_depth(depth), step, params, steps)
+        cpu[f"refine_{lvl}"] += time.process_time()
     keep = (cost <= params.max_cost) & (cost < _INVALID)
-    return DepthMap(np.where(keep, depth, 0.0).astype(np.float32), cost.astype(np.float32))
+    depth = np.where(keep, depth, 0.0).astype(np.float32)
+    return DepthMap(depth, cost.astype(np.float32), cpu)
+
+
+def refinement_schedule(params: StereoParams) -> list[tuple[int, int, int]]:
+    """The refinement passes, coarsest first, as (pyramid level, passes, ±steps): one pass at
+    the sweep's level, ``refine_passes`` at each level between, and ``full_size_passes`` of
+    ``±full_size_steps`` at full size (where a pass costs 4× the level below). Without a
+    pyramid, ``refine_passes`` of ``±refine_steps`` at full size."""
+    if params.levels == 0:
+        return [(0, params.refine_passes, params.refine_steps)]
+    between = [
+        (lvl, params.refine_passes, params.refine_steps) for lvl in range(params.levels - 1, 0, -1)
+    ]
+    return [
+        (params.levels, 1, params.refine_steps),
+        *between,
+        (0, params.full_size_passes, params.full_size_steps),
+    ]
 
 
 def _inverse_step(depths: F64) -> float:
@@ -429,26 +552,30 @@ def _inverse_step(depths: F64) -> float:
 
 def depth_normals(depth: F32, K: F64) -> F32:
     """(H, W, 3) float32 unit normals in the camera frame from a depth map (central
-    differences of the back-projected points, facing the camera; 0 where undefined)."""
+    differences of the back-projected points, facing the camera; 0 where undefined: at the
+    border and next to pixels without depth).
+
+    Written per coordinate on (H−2, W−2) float32 arrays: stacking (H, W, 3) points and
+    ``np.cross`` cost several times as much."""
     h, w = depth.shape
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    x = (u - K[0, 2]) / K[0, 0] * depth
-    y = (v - K[1, 2]) / K[1, 1] * depth
-    P = np.stack([x, y, depth], axis=-1)
-    du = np.zeros_like(P)
-    dv = np.zeros_like(P)
-    du[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dv[1:-1] = P[2:] - P[:-2]
-    n = np.cross(dv, du)
-    ok = depth > 0
-    ok[:, 1:-1] &= (depth[:, 2:] > 0) & (depth[:, :-2] > 0)
-    ok[1:-1] &= (depth[2:] > 0) & (depth[:-2] > 0)
-    ok[[0, -1], :] = False
-    ok[:, [0, -1]] = False
-    norm = np.linalg.norm(n, axis=-1)
-    ok &= norm > 0
-    n = n / np.where(ok, norm, 1.0)[..., None]
-    flip = np.sum(n * P, axis=-1) > 0
-    n[flip] *= -1
-    n[~ok] = 0
-    return n.astype(np.float32)
+    z = depth.astype(np.float32, copy=False)
+    x = z * ((np.arange(w) - K[0, 2]) / K[0, 0]).astype(np.float32)
+    y = z * ((np.arange(h) - K[1, 2]) / K[1, 1]).astype(np.float32)[:, None]
+    du = [a[1:-1, 2:] - a[1:-1, :-2] for a in (x, y, z)]
+    dv = [a[2:, 1:-1] - a[:-2, 1:-1] for a in (x, y, z)]
+    n = [  # dv × du
+        dv[1] * du[2] - dv[2] * du[1],
+        dv[2] * du[0] - dv[0] * du[2],
+        dv[0] * du[1] - dv[1] * du[0],
+    ]
+    norm = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    zc = z[1:-1, 1:-1]
+    ok = (zc > 0) & (z[1:-1, 2:] > 0) & (z[1:-1, :-2] > 0) & (z[2:, 1:-1] > 0)
+    ok &= (z[:-2, 1:-1] > 0) & (norm > 0)
+    scale = np.where(ok, 1.0 / np.where(ok, norm, 1.0), 0.0).astype(np.float32)
+    away = n[0] * x[1:-1, 1:-1] + n[1] * y[1:-1, 1:-1] + n[2] * zc > 0
+    scale[away] *= -1.0
+    out = np.zeros((h, w, 3), np.float32)
+    for i in range(3):
+        out[1:-1, 1:-1, i] = n[i] * scale
+    return out

@@ -161,10 +161,12 @@ def plane_families(
     count: int,
     margin: float,
     plane: tuple[F64, float] | None,
+    plane_count: int | None = None,
 ) -> list[tuple[F64, F64]]:
-    """The plane families swept for ``ref``: fronto-parallel depths first, then (when
-    ``plane`` is given) planes parallel to it, in the reference camera frame, each as
-    (normal (3,), ascending offsets (D,)) of the planes ``n · x_ref = c``."""
+    """The plane families swept for ``ref``: ``count`` fronto-parallel depths first, then
+    (when ``plane`` is given) ``plane_count`` (default ``count``) planes parallel to it, in the
+    reference camera frame, each as (normal (3,), ascending offsets (D,)) of the planes
+    ``n · x_ref = c``."""
     families = [(np.array([0.0, 0.0, 1.0]), inverse_depths(*near_far, count))]
     if plane is None:
         return families
@@ -178,5 +180,5 @@ def plane_families(
     lo, hi = max(lo - margin * ext, 1e-3 * ext), hi + margin * ext
     if hi <= lo:
         return families
-    families.append((n_ref, np.linspace(lo, hi, count)))
+    families.append((n_ref, np.linspace(lo, hi, count if plane_count is None else plane_count)))
     return families

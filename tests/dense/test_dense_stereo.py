@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-from dense_scenes import plane_views
+import pytest
+from dense_scenes import plane_views, texture
 
-from fusion.dense.stereo import StereoParams, depth_normals, estimate_depth
+from fusion.dense import stereo
+from fusion.dense.stereo import StereoParams, depth_normals, estimate_depth, refine_depth
 from fusion.dense.views import inverse_depths
 
 
@@ -55,3 +57,35 @@ def test_normals_of_a_plane_depth_map() -> None:
     expected = normal if normal @ centre - offset > 0 else -normal
     cos = n_world @ expected
     assert np.min(cos) > 0.999
+
+
+def test_refinement_in_bands_of_rows_is_that_of_the_whole_image(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    views, truth, _, _ = plane_views(3, size=(160, 120), baseline=1.2)
+    start = (truth * 1.006).astype(np.float32)  # 0.6 % too far: some 1.5 steps of 1e-3 in ρ
+    params = StereoParams(best_k=2)
+    whole = refine_depth(views[0], views[1:], start, 1e-3, params)
+    # Bands of 7 rows (3 of margin on each side for the 7 px windows), the last one shorter.
+    monkeypatch.setattr(stereo, "_BAND_PX", 7 * 160)
+    banded = refine_depth(views[0], views[1:], start, 1e-3, params)
+    np.testing.assert_array_equal(banded[0], whole[0])
+    np.testing.assert_array_equal(banded[1], whole[1])
+    inner = _interior(truth.shape, 10)
+    inner[:, -40:] = False
+    rel = np.abs(whole[0] - truth)[inner] / truth[inner]
+    assert np.median(rel) < 0.002
+
+
+def test_windows_that_leave_the_source_image_cost_2() -> None:
+    grey = texture(64)[:48]
+    K = np.array([[60.0, 0.0, 31.5], [0.0, 60.0, 23.5], [0.0, 0.0, 1.0]])
+    src = stereo.StereoView(grey, K, np.eye(3), np.zeros(3))
+    # Reference pixel u samples the source at u − 5.3: columns 0..5 fall (partly) outside it.
+    H = np.array([[1.0, 0.0, -5.3], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    warped = stereo._warp_plane(src, H, (64, 48))
+    ref = np.where(warped >= 0, warped, 0.5).astype(np.float32)
+    cost = stereo._NccRef.of(ref, 7).cost(warped)
+    # A 7 px window centred up to 3 columns right of an outside sample holds it.
+    assert np.all(cost[:, :9] == 2.0)
+    assert np.all(cost[:, 9:] < 0.05)  # the same texture: NCC ≈ 1
