@@ -219,3 +219,20 @@ def test_outer_side_of_a_face_and_of_an_edge() -> None:
     assert kind == "face" and pos == pytest.approx(1.0, abs=0.0005)
     pos, kind = outer_side(x[500:], along[500:], lateral[500:])  # the face unseen: its edge
     assert kind == "edge" and pos == pytest.approx(1.0, abs=0.002)
+
+
+def test_a_few_strays_centimetres_outside_a_face_are_not_its_edge() -> None:
+    """As on a statue's plinth in the object experiment: nine strays 2–6 cm outside the back
+    face, two or three per 5 mm bin, had been taken for the side (+5.5 % in length)."""
+    rng = np.random.default_rng(11)
+    face = rng.normal(1.0, NOISE_M, 260)  # a plinth's face, sparse
+    inner = rng.uniform(0.9, 1.0, 200)  # a little of the surfaces running up to it
+    strays = np.array([1.022, 1.024, 1.027, 1.03, 1.031, 1.035, 1.036, 1.04, 1.06])
+    x = np.concatenate([face, inner, strays])
+    along = np.concatenate([np.ones(260), np.zeros(200), np.ones(9)])
+    lateral = rng.uniform(0.0, 1.0, (len(x), 2))
+    pos, kind = outer_side(x, along, lateral)
+    assert kind == "face" and pos == pytest.approx(1.0, abs=0.001)
+    # Without the gap rule the strays are the edge.
+    pos, kind = outer_side(x, along, lateral, FaceFit(max_gap_m=1.0))
+    assert pos > 1.02
