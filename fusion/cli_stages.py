@@ -5,7 +5,7 @@ config data. Their options are generated (see :mod:`fusion.cli_options`)."""
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -120,7 +120,7 @@ in :data:`ARGUMENTS`."""
 OUT_DIR = ("--out", "output folder", True)
 CAMERAS = [("--cameras", "cameras.json or a synthetic truth.json")]
 CAMERAS += [("--registration", "registration.json (or truth.json): SfM → LiDAR frame")]
-ARGUMENTS: dict[str, list[tuple[Any, ...]]] = {
+ARGUMENTS: dict[str, Sequence[tuple[Any, ...]]] = {
     "frames": [("video", "the video (anything OpenCV decodes)"), OUT_DIR],
     "sfm": [("images", "folder of photos or video frames"), OUT_DIR],
     "metrics": (
