@@ -212,18 +212,33 @@ def focus_target(
     prepared by an earlier call (the fine steps then see it at its own resolution)."""
     t0 = time.perf_counter()
     moved = T.apply(prep.ps.xyz)
-    margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
+    margin = _near_margin(moved)
     lo, hi = moved.min(axis=0) - margin, moved.max(axis=0) + margin
     if prep.focus is not None:
         if np.all(lo >= prep.focus[0]) and np.all(hi <= prep.focus[1]):
             return
     elif near_mask(prep.pt.xyz, moved, margin).sum() >= 0.7 * len(prep.pt.xyz):
         return
-    near = prep.target_centred[near_mask(prep.target_centred, moved, margin)]
-    prep.pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
+    prep.pt = prepare_near(prep, moved, cfg, seed, f"{target_name} (near the coarse alignment)")
     prep.focus = (lo, hi)
-    check_points(prep.pt.xyz, f"{target_name} (near the coarse alignment)")
     prep.steps.append({"step": "target_near_source", "time_s": time.perf_counter() - t0})
+
+
+def _near_margin(moved: F64) -> float:
+    """Margin around the (N, 3) mapped source points within which the target is near them:
+    15 % of their bounding box's diagonal."""
+    return 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
+
+
+def prepare_near(
+    prep: Prepared, moved: F64, cfg: RegistrationConfig, seed: int, name: str
+) -> PreparedCloud:
+    """The target points near the (N, 3) mapped source points ``moved`` (their box grown by
+    :func:`_near_margin`), prepared at their own resolution; ``name`` for the error."""
+    near = prep.target_centred[near_mask(prep.target_centred, moved, _near_margin(moved))]
+    pt = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
+    check_points(pt.xyz, name)
+    return pt
 
 
 def object_refine(
@@ -247,15 +262,12 @@ def object_refine(
     if len(near) < 100 or len(near) > 0.9 * len(prep.source_centred):
         return T  # too little of the object, or the object is the whole cloud: nothing finer
     ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
-    moved = T.apply(ps_obj.xyz)
-    margin = 0.15 * float(np.linalg.norm(moved.max(axis=0) - moved.min(axis=0)))
-    tgt_near = prep.target_centred[near_mask(prep.target_centred, moved, margin)]
-    pt_obj = prepare_cloud(tgt_near, cfg.preprocess, cfg.preprocess.max_target_points, seed)
-    check_points(pt_obj.xyz, f"{target_name} (near the photographed object)")
+    name = f"{target_name} (near the photographed object)"
+    pt_obj = prepare_near(prep, T.apply(ps_obj.xyz), cfg, seed, name)
     T_obj, _ = fine_chain(ps_obj, pt_obj, T, cfg, seed)
     T_back, _ = fine_chain(prep.ps, prep.pt, T_obj, cfg, seed)
-    if abs(np.log(T_back.scale / T.scale)) > np.log(cfg.checks.max_fine_scale_change):
-        return T  # the object's fit ran away (it is not there): the checks judge T
+    # The object's fit may run away (the object is not there): the checks then judge T.
+    kept = abs(np.log(T_back.scale / T.scale)) <= np.log(cfg.checks.max_fine_scale_change)
     c = prep.ps.xyz.mean(axis=0)
     prep.steps.append(
         {
@@ -264,9 +276,10 @@ def object_refine(
             "resolution": max(pt_obj.voxel, T.scale * ps_obj.voxel),
             "moved": float(np.linalg.norm(T_back.apply(c) - T.apply(c))),
             "scale_change": T_back.scale / T.scale,
+            "kept": kept,
         }
     )
-    return T_back
+    return T_back if kept else T
 
 
 def scale_estimated(cfg: RegistrationConfig) -> bool:
