@@ -7,6 +7,13 @@ agreed on by at least ``min_consistent_views`` sources becomes one point: the me
 and the agreeing sources' points, colours and normals. The agreeing source pixels are marked
 used, so a surface seen by many views still gives one point per reference pixel, not one per
 view.
+
+A source that sees farther than the point along the ray through it (more than
+``free_space_margin`` of the point's depth beyond it) sees through it: nothing opaque can be
+there. Window matching extends a foreground surface a few pixels past its silhouette onto the
+background behind ("fattening"), and those points, floating beside the object's edge, are
+agreed on by the views that fattened the same way; the views that see past the edge refute
+them. A point seen through by more than ``max_seen_through`` sources is dropped.
 """
 
 from __future__ import annotations
@@ -50,6 +57,8 @@ class ConsistencyParams:
     max_reprojection_error_px: float = 1.0
     max_relative_depth_error: float = 0.01
     max_normal_angle_deg: float = 30.0
+    free_space_margin: float = 0.05
+    max_seen_through: int = 1
 
 
 def _backproject(view: FusionView, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> F64:
@@ -115,10 +124,12 @@ class _Accumulator:
 
 @dataclass
 class _SourceCheck:
-    """A source view's verdict on the reference pixels: ``ok`` (M,) where it agrees, the
-    flat index of its pixel, and that pixel's (3, M) world point and normal."""
+    """A source view's verdict on the reference pixels: ``ok`` (M,) where it agrees,
+    ``through`` (M,) where it sees through the point, the flat index of its pixel, and that
+    pixel's (3, M) world point and normal."""
 
     ok: np.ndarray
+    through: np.ndarray
     flat: np.ndarray
     X: F64
     normal: F64
@@ -142,7 +153,11 @@ def _check_source(
     vi = np.where(ok, np.rint(vs), 0).astype(np.int64)
     flat = vi * w + ui
     ds = np.take(src.depth.ravel(), flat).astype(np.float64)
-    ok &= (ds > 0) & ~np.take(used.ravel(), flat)
+    ok &= ds > 0
+    # Whether the source's pixel was used by an earlier reference does not matter here: its
+    # depth still says what the source sees along that ray.
+    through = ok & (ds > z * (1.0 + params.free_space_margin))
+    ok &= ~np.take(used.ravel(), flat)
     Xs = _backproject(src, ui.astype(np.float64), vi.astype(np.float64), ds)
     ur, vr, _ = _project(ref, Xs)
     err2 = (ur - u) ** 2 + (vr - v) ** 2
@@ -151,7 +166,7 @@ def _check_source(
     ns = _world_normals(src, flat)
     cos = ns[0] * n_world[0] + ns[1] * n_world[1] + ns[2] * n_world[2]
     ok &= cos >= np.cos(np.radians(params.max_normal_angle_deg))
-    return _SourceCheck(ok, flat, Xs, ns)
+    return _SourceCheck(ok, through, flat, Xs, ns)
 
 
 def fuse_depth_maps(
@@ -218,6 +233,7 @@ def _fuse_reference(
     ncc = np.clip(1.0 - ref.cost[vi, ui].astype(np.float64), 0.0, 1.0)
     acc = _Accumulator(X, ref.rgb[vi, ui], n_world, ncc)
     hits = []
+    seen_through = np.zeros(len(vi), np.int32)
     for s in sources:
         src = views[s]
         used_s = used[s]
@@ -226,7 +242,8 @@ def _fuse_reference(
         nccs = np.clip(1.0 - np.take(src.cost.ravel(), c.flat).astype(np.float64), 0.0, 1.0)
         acc.add(c.ok, c.X, np.take(src.rgb.reshape(-1, 3), c.flat, axis=0), c.normal, nccs)
         hits.append((s, c.ok, c.flat))
-    keep = acc.count >= params.min_consistent_views
+        seen_through += c.through
+    keep = (acc.count >= params.min_consistent_views) & (seen_through <= params.max_seen_through)
     for s, ok, flat in hits:
         used_s = used[s]
         assert used_s is not None

@@ -70,3 +70,9 @@ class DenseOptions(StrictModel):
     """Geometric consistency: the largest relative depth difference between views."""
     max_normal_angle_deg: float = Field(default=60.0, gt=0.0, le=180.0)
     """Fusion: a source pixel joins a point only when its normal is within this angle."""
+    free_space_margin: float = Field(default=0.05, gt=0.0)
+    """Fusion: a view whose depth along the ray through a point is more than this share of the
+    point's depth beyond it sees through the point (nothing opaque can be there)."""
+    max_seen_through: int = Field(default=1, ge=0)
+    """Fusion: a point seen through by more views than this is dropped (a foreground surface
+    extended past its silhouette by the matching windows, floating beside the object's edge)."""

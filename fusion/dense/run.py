@@ -342,6 +342,8 @@ def consistency_params(options: DenseOptions) -> ConsistencyParams:
         options.max_reprojection_error_px,
         options.max_relative_depth_error,
         options.max_normal_angle_deg,
+        options.free_space_margin,
+        options.max_seen_through,
     )
 
 

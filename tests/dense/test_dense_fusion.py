@@ -68,3 +68,45 @@ def test_each_surface_pixel_becomes_one_point() -> None:
     valid = sum(int((v.depth > 0).sum()) for v in views)
     assert len(cloud) < 0.5 * valid
     assert cloud.normals is not None and cloud.rgb is not None
+
+
+def _float_patch_into(view: FusionView, X: np.ndarray) -> None:
+    """Writes world points ``X`` (M, 3) into ``view``'s depth map, as if its matching had put
+    them there too (the normals of the patch stay the plane's)."""
+    P = X @ view.R_cam_world.T + view.t_cam_world
+    u = np.rint(view.K[0, 0] * P[:, 0] / P[:, 2] + view.K[0, 2]).astype(int)
+    v = np.rint(view.K[1, 1] * P[:, 1] / P[:, 2] + view.K[1, 2]).astype(int)
+    h, w = view.depth.shape
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    view.depth[v[inside], u[inside]] = P[inside, 2]
+
+
+def test_a_patch_that_other_views_see_through_is_dropped() -> None:
+    # A patch floating 20 % in front of the plane, put there by the matching of views 0 and 1
+    # (as window matching extends a foreground edge onto the background in the views that see
+    # it the same way): view 1 agrees with view 0, views 2 and 3 see the plane behind it.
+    def with_patch() -> tuple[list[FusionView], np.ndarray]:
+        views, _, _ = _true_views(4)
+        ref = views[0]
+        vi, ui = np.mgrid[36:45, 55:66]
+        d = 0.8 * ref.depth[vi, ui].ravel().astype(np.float64)
+        rays = np.stack([ui.ravel(), vi.ravel(), np.ones(d.size)], 1) @ np.linalg.inv(ref.K).T
+        X = (rays * d[:, None] - ref.t_cam_world) @ ref.R_cam_world
+        ref.depth[vi, ui] = d.reshape(vi.shape)
+        _float_patch_into(views[1], X)
+        return views, X
+
+    def near_patch(cloud_xyz: np.ndarray, X: np.ndarray) -> int:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(X).query(cloud_xyz)
+        return int((dist < 0.01).sum())
+
+    views, X = with_patch()
+    kept = fuse_depth_maps(views, _all_neighbours(4), ConsistencyParams(min_consistent_views=1))
+    assert near_patch(kept.xyz, X) == 0
+    # The plane around it is kept, and the patch survives when seeing through is not checked.
+    assert len(kept) > 1000
+    views, X = with_patch()
+    blind = ConsistencyParams(min_consistent_views=1, max_seen_through=4)
+    assert near_patch(fuse_depth_maps(views, _all_neighbours(4), blind).xyz, X) > 20
