@@ -302,6 +302,12 @@ class RegistrationConfig(StrictModel):
     source points within this many focus radii of it at their own resolution, then on the
     whole clouds again (a photo cloud of a whole room is prepared too coarsely to pin the
     object). Null: no such step."""
+    polish_reach: float = Field(default=6.0, gt=0)
+    """After the object's fit, the result is refined once more on the source points within
+    this many focus radii of the object (the object and the room around it) ..."""
+    polish_points: int | None = Field(default=20_000, gt=10)
+    """... prepared at up to this many points, finer than the whole clouds'
+    (`preprocess.max_source_points`). Null: the whole clouds' fit is the result."""
     checks: ChecksConfig = Field(default_factory=ChecksConfig)
     """Failure detection."""
 

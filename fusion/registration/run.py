@@ -266,6 +266,9 @@ def object_refine(
     pt_obj = prepare_near(prep, T.apply(ps_obj.xyz), cfg, seed, name)
     T_obj, _ = fine_chain(ps_obj, pt_obj, T, cfg, seed)
     T_back, _ = fine_chain(prep.ps, prep.pt, T_obj, cfg, seed)
+    polish = None
+    if cfg.polish_points is not None:
+        T_back, polish = _polish(prep, T_back, cfg, seed, name)
     # The object's fit may run away (the object is not there): the checks then judge T.
     kept = abs(np.log(T_back.scale / T.scale)) <= np.log(cfg.checks.max_fine_scale_change)
     c = prep.ps.xyz.mean(axis=0)
@@ -274,12 +277,36 @@ def object_refine(
             "step": "object_refine",
             "time_s": time.perf_counter() - t0,
             "resolution": max(pt_obj.voxel, T.scale * ps_obj.voxel),
+            "polish_resolution": polish,
             "moved": float(np.linalg.norm(T_back.apply(c) - T.apply(c))),
             "scale_change": T_back.scale / T.scale,
             "kept": kept,
         }
     )
     return T_back if kept else T
+
+
+def _polish(
+    prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, name: str
+) -> tuple[Sim3, float | None]:
+    """The fine chain once more on the source points within ``polish_reach`` focus radii of
+    the object, prepared at up to ``polish_points``, and the target near them: the object and
+    the room around it, sampled finer than the whole clouds (the whole photo cloud of a room
+    at ``max_source_points`` leaves a 1.5 m bench a few centimetres off: 8.5 mm at one bench,
+    2.1 mm after this). Returns T and the resolution, or T and None when there is no focus."""
+    assert cfg.polish_points is not None
+    if prep.source_focus is None or prep.source_centred is None:
+        return T, None
+    centre, radius = prep.source_focus
+    wide = prep.source_centred[
+        inside_focus(prep.source_centred, (centre, cfg.polish_reach * radius))
+    ]
+    if len(wide) < 100:
+        return T, None
+    ps = prepare_cloud(wide, cfg.preprocess, cfg.polish_points, seed)
+    pt = prepare_near(prep, T.apply(ps.xyz), cfg, seed, name)
+    T_fine, _ = fine_chain(ps, pt, T, cfg, seed)
+    return T_fine, max(pt.voxel, T.scale * ps.voxel)
 
 
 def scale_estimated(cfg: RegistrationConfig) -> bool:

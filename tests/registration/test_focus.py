@@ -74,3 +74,37 @@ def test_the_result_is_refined_on_the_photographed_object_at_its_own_resolution(
     assert abs(T.scale / T_true.scale - 1.0) < 0.002
     c = prep.ps.xyz.mean(axis=0, keepdims=True)
     assert np.linalg.norm(T.apply(c) - T_true.apply(c)) < 0.01
+
+
+def test_the_result_is_polished_on_the_room_around_the_object() -> None:
+    """The photo cloud's room is distorted away from the object (2 % per metre beyond 1.6 m,
+    as SfM drifts far from where the photos look): the whole clouds' fit is pulled off at the
+    object; the polish on the source within `polish_reach` focus radii brings it back."""
+    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.run import object_refine, prepare
+    from fusion.synth.interiors import room
+
+    rng = np.random.default_rng(3)
+    scan = room(rng).sample(rng, 400.0)
+    focus = np.array([0.8, 0.8, 0.5])
+    r = np.linalg.norm((scan - focus)[:, :2], axis=1)
+    warp = 1.0 + 0.02 * np.clip(r - 1.6, 0.0, None)
+    source = focus + (scan - focus) * warp[:, None] + rng.normal(0.0, 0.003, scan.shape)
+    at_object = np.linalg.norm(source - focus, axis=1) < 0.75
+
+    def error_at_object_m(polish_points: int | None) -> float:
+        hints = HintsConfig(
+            source_up=[0.0, 0.0, 1.0], source_focus=FocusConfig(centre=focus.tolist(), radius=0.5)
+        )
+        cfg = RegistrationConfig(hints=hints, polish_points=polish_points, polish_reach=3.0)
+        prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
+        T_true = prep.to_target @ prep.to_source.inverse()
+        T = object_refine(prep, T_true, cfg, 0, "scan")
+        step = prep.steps[-1]
+        assert step["step"] == "object_refine"
+        assert (step["polish_resolution"] is None) == (polish_points is None)
+        near = prep.to_source.apply(source[at_object])
+        return float(np.linalg.norm(T.apply(near) - T_true.apply(near), axis=1).max())
+
+    assert error_at_object_m(20_000) < 0.002
+    assert error_at_object_m(None) > 0.01  # without the polish the room's distortion wins
