@@ -288,6 +288,45 @@ def outer_side(
     return edge, "edge"
 
 
+def face_yaw(
+    xyz: ArrayLike,
+    normals: ArrayLike,
+    yaw_deg: float,
+    *,
+    span_deg: float = 0.5,
+    step_deg: float = 0.01,
+    bin_m: float = 0.002,
+    normal_cos: float = 0.9,
+) -> float:
+    """The yaw within ``span_deg`` of ``yaw_deg`` at which the object's side faces are
+    thinnest: the points whose normals (N, 3) run along a horizontal box axis, histogrammed
+    across their face at ``bin_m``, hold the largest sum of squared bin counts. The smallest
+    footprint box is set by a few outermost points and leans toward them (0.2° on a 6 m
+    plinth: 2 cm across its length, and its long faces then look 2 cm thick); the faces'
+    thousands of points are not. Returns ``yaw_deg`` where no face holds 100 points."""
+    p = np.asarray(xyz, dtype=np.float64)[:, :2]
+    n = np.asarray(normals, dtype=np.float64)[:, :2]
+    a0 = np.radians(yaw_deg)
+    axes = np.array([[np.cos(a0), np.sin(a0)], [-np.sin(a0), np.cos(a0)]])
+    faces = [p[np.abs(n @ ax) >= normal_cos] for ax in axes]
+    if max(len(f) for f in faces) < 100:
+        return yaw_deg
+    best, best_score = yaw_deg, -1.0
+    for d in np.arange(-span_deg, span_deg + 1e-9, step_deg):
+        a = a0 + np.radians(d)
+        score = 0.0
+        for k, f in enumerate(faces):
+            if len(f) < 100:
+                continue
+            c, s = np.cos(a), np.sin(a)
+            across = f[:, 0] * c + f[:, 1] * s if k == 0 else -f[:, 0] * s + f[:, 1] * c
+            counts = np.bincount(np.floor((across - across.min()) / bin_m).astype(np.int64))
+            score += float(np.sum(counts.astype(np.float64) ** 2))
+        if score > best_score:
+            best, best_score = float(yaw_deg + d), score
+    return best % 180.0
+
+
 def _largest_component(
     q: F64, cell_m: float, background: NDArray[np.bool_] | None = None
 ) -> NDArray[np.bool_]:
@@ -325,7 +364,8 @@ def standing_object(
     through occupied cells of ``cell_m`` — but for groups holding a ``background`` point ((N,)
     bool, e.g. the points at the bounds of a crop around the object: a wall or a neighbour the
     crop cut, never the object wholly inside it) unless every group holds one; its yaw is
-    that of its smallest footprint box. Each of its four sides and its top is then located by
+    that of its smallest footprint box, refined to where its side faces are thinnest
+    (:func:`face_yaw`). Each of its four sides and its top is then located by
     :func:`outer_side` on the points that lie on a surface (strays floating off one removed,
     see :class:`FaceFit`): a face seen by the points gives its median, a rounded side its fitted
     apex, an unseen side its outermost well-populated points. The height runs from the floor
@@ -347,8 +387,8 @@ def standing_object(
     mask = np.zeros(len(p), dtype=bool)
     bg = None if background is None else np.asarray(background, dtype=bool)[above]
     mask[above[_largest_component(p[above], cell_m, bg)]] = True
-    yaw_deg = oriented_box(p[mask], trim=0.001).yaw_deg
     keep = mask & surface
+    yaw_deg = face_yaw(p[keep], normals[keep], oriented_box(p[mask], trim=0.001).yaw_deg)
     q, n = p[keep], normals[keep]
     a = np.radians(yaw_deg)
     axes = np.array([[np.cos(a), np.sin(a), 0.0], [-np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])

@@ -7,7 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusion.metrics.sizes import FaceFit, floor_height, local_planes, outer_side, standing_object
+from fusion.metrics.sizes import (
+    FaceFit,
+    OrientedBox,
+    floor_height,
+    local_planes,
+    outer_side,
+    standing_object,
+)
 
 NOISE_M = 0.002
 
@@ -236,3 +243,38 @@ def test_a_few_strays_centimetres_outside_a_face_are_not_its_edge() -> None:
     # Without the gap rule the strays are the edge.
     pos, kind = outer_side(x, along, lateral, FaceFit(max_gap_m=1.0))
     assert pos > 1.02
+
+
+def _plinth_6m(rng: np.random.Generator, yaw_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 6 × 1.2 × 1 m plinth on its floor on the fused cloud's 1 cm grid, and its size."""
+    size = np.array([6.0, 1.2, 1.0])
+    faces = {"z+": 0.01, "x+": 0.02, "x-": 0.02, "y+": 0.01, "y-": 0.015}
+    box = _faces(rng, (-3.0, -0.6, 0.0), (3.0, 0.6, 1.0), faces)
+    floor = _floor(rng, (3.3, 0.9), size[:2] / 2)
+    return _voxel_centroids(
+        _place(np.vstack([floor, box]), yaw_deg, (12.0, -7.0, 100.0)), 0.01
+    ), size
+
+
+def test_the_yaw_is_refined_on_the_side_faces(monkeypatch: pytest.MonkeyPatch) -> None:
+    import fusion.metrics.sizes as sizes
+
+    rng = np.random.default_rng(21)
+    cloud, size = _plinth_6m(rng, 5.13)
+    normals, _ = local_planes(cloud)
+    assert sizes.face_yaw(cloud, normals, 4.88) == pytest.approx(5.13, abs=0.02)
+    # A footprint box leaning 0.2° (a few outermost points set it): across 6 m the long faces
+    # look 2 cm thick, are no faces, and the width is taken at their outermost points.
+    box = sizes.oriented_box
+
+    def leaning(xyz: np.ndarray, **kw: float) -> OrientedBox:
+        b = box(xyz, **kw)
+        return OrientedBox(b.centre, b.yaw_deg + 0.2, b.extents)
+
+    monkeypatch.setattr(sizes, "oriented_box", leaning)
+    seg = standing_object(cloud)
+    assert seg.box.yaw_deg == pytest.approx(5.13, abs=0.02)
+    assert seg.sides[2:4] == ("face", "face")
+    np.testing.assert_allclose(seg.box.extents, size, rtol=0.002)
+    monkeypatch.setattr(sizes, "face_yaw", lambda xyz, normals, yaw_deg: yaw_deg)
+    assert standing_object(cloud).box.extents[1] > 1.01 * size[1]
