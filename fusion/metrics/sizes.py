@@ -122,8 +122,11 @@ class FaceFit:
         face_share: a face is the outermost bin of face points holding at least this share of
             the fullest such bin (so a few strays with aligned normals are not a face).
         min_face_points: fewer face points than this: no face.
-        flat_m: a face's points (10th to 90th percentile of their depth) lie within this; a
-            rounded top (its points' normals also near the axis) is deeper and is an edge.
+        flat_m: a face's points (10th to 90th percentile of their depth) lie within this of
+            the plane fitted to them, ...
+        max_lean: ... which leans at most this much (depth per metre across; a steeper fit
+            is taken square); a rounded top (its points' normals also near the axis) lies on
+            no plane and is a cap or an edge.
         max_gap_m: points beyond an empty stretch this deep outside the slab's fullest bin
             are strays, not the side.
     """
@@ -141,6 +144,7 @@ class FaceFit:
     face_share: float = 0.2
     min_face_points: int = 10
     flat_m: float = 0.008
+    max_lean: float = 0.25
     max_gap_m: float = 0.015
 
 
@@ -215,6 +219,24 @@ def _attached(x: F64, lo: float, hi: float, bin_m: float, max_gap_m: float) -> F
     return x
 
 
+def _flat(x: F64, lateral: F64, flat_m: float, max_lean: float) -> bool:
+    """Whether face points at depths ``x`` ((M, 2) ``lateral`` coordinates) lie on a plane:
+    within ``flat_m`` (10th to 90th percentile) of the plane fitted to them, which may lean
+    at most ``max_lean`` (depth per metre across) from square to the axis. The lean takes up a
+    yaw error of the box and a face's photo points that stand out toward its top edge (the
+    matching windows there straddle the top and the face); a rounded top's points lie on no
+    plane, whatever its lean."""
+    if len(x) < 3:
+        return False
+    design = np.column_stack([np.ones_like(x), lateral - lateral.mean(axis=0)])
+    coef, *_ = np.linalg.lstsq(design, x, rcond=None)
+    if np.any(np.abs(coef[1:]) > max_lean):
+        coef[1:] = 0.0
+        coef[0] = np.mean(x)
+    res = x - design @ coef
+    return bool(np.percentile(res, 90) - np.percentile(res, 10) <= flat_m)
+
+
 def _cap_apex(lateral: F64, x: F64, max_rms_m: float) -> float | None:
     """The outermost point of a rounded cap: the maximum of the quadratic surface
     x = f(lateral) fitted to the cap's points ((M, 2) lateral coordinates, (M,) depths), or
@@ -273,13 +295,16 @@ def outer_side(
     inside = np.sort(slab[slab <= b[1]]) if b is not None else np.sort(slab)
     edge = float(inside[-min(f.nth, len(inside))])
     lo, hi = edge - f.face_depth_m, edge + 2 * f.bin_m
-    face = xs[(nx >= f.normal_cos) & (xs >= lo) & (xs <= hi)]
+    lat = np.asarray(lateral, dtype=np.float64)
+    on_face = (nx >= f.normal_cos) & (xs >= lo) & (xs <= hi)
+    face = xs[on_face]
     if len(face) >= f.min_face_points:
         counts, _ = np.histogram(face, bins=np.arange(lo, hi + f.bin_m, f.bin_m))
         b = _outer_bin(face, lo, hi, f.bin_m, max(f.min_face_points, f.face_share * counts.max()))
         if b is not None:
-            near = face[np.abs(face - 0.5 * (b[0] + b[1])) <= 2 * f.bin_m]
-            if np.percentile(near, 90) - np.percentile(near, 10) <= f.flat_m:
+            close = np.abs(face - 0.5 * (b[0] + b[1])) <= 2 * f.bin_m
+            near = face[close]
+            if _flat(near, lat[on_face][close], f.flat_m, f.max_lean):
                 return float(np.median(near)), "face"
     cap = (xs >= edge - f.face_depth_m) & (xs <= edge)
     apex = _cap_apex(np.asarray(lateral, dtype=np.float64)[cap], xs[cap], f.cap_rms_m)
@@ -298,30 +323,27 @@ def face_yaw(
     bin_m: float = 0.002,
     normal_cos: float = 0.9,
 ) -> float:
-    """The yaw within ``span_deg`` of ``yaw_deg`` at which the object's side faces are
-    thinnest: the points whose normals (N, 3) run along a horizontal box axis, histogrammed
-    across their face at ``bin_m``, hold the largest sum of squared bin counts. The smallest
-    footprint box is set by a few outermost points and leans toward them (0.2° on a 6 m
-    plinth: 2 cm across its length, and its long faces then look 2 cm thick); the faces'
-    thousands of points are not. Returns ``yaw_deg`` where no face holds 100 points."""
+    """The yaw within ``span_deg`` of ``yaw_deg`` (whose first axis is the length) at which
+    the object's long faces are thinnest: the points whose normals (N, 3) run along the width
+    axis, histogrammed across their faces at ``bin_m``, hold the largest sum of squared bin
+    counts. The long faces are the ones a yaw error blurs most (0.2° across 6 m: 2 cm), and
+    the smallest footprint box, set by a few outermost points, leans toward them by that much
+    on a 6 m plinth; the faces' thousands of points do not. Returns ``yaw_deg`` where the long
+    faces hold fewer than 100 points."""
     p = np.asarray(xyz, dtype=np.float64)[:, :2]
     n = np.asarray(normals, dtype=np.float64)[:, :2]
     a0 = np.radians(yaw_deg)
-    axes = np.array([[np.cos(a0), np.sin(a0)], [-np.sin(a0), np.cos(a0)]])
-    faces = [p[np.abs(n @ ax) >= normal_cos] for ax in axes]
-    if max(len(f) for f in faces) < 100:
+    width_axis = np.array([-np.sin(a0), np.cos(a0)])
+    face = p[np.abs(n @ width_axis) >= normal_cos]
+    if len(face) < 100:
         return yaw_deg
+    face = face - face.mean(axis=0)
     best, best_score = yaw_deg, -1.0
     for d in np.arange(-span_deg, span_deg + 1e-9, step_deg):
         a = a0 + np.radians(d)
-        score = 0.0
-        for k, f in enumerate(faces):
-            if len(f) < 100:
-                continue
-            c, s = np.cos(a), np.sin(a)
-            across = f[:, 0] * c + f[:, 1] * s if k == 0 else -f[:, 0] * s + f[:, 1] * c
-            counts = np.bincount(np.floor((across - across.min()) / bin_m).astype(np.int64))
-            score += float(np.sum(counts.astype(np.float64) ** 2))
+        across = -face[:, 0] * np.sin(a) + face[:, 1] * np.cos(a)
+        counts = np.bincount(np.floor((across - across.min()) / bin_m).astype(np.int64))
+        score = float(np.sum(counts.astype(np.float64) ** 2))
         if score > best_score:
             best, best_score = float(yaw_deg + d), score
     return best % 180.0

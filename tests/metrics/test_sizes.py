@@ -277,4 +277,20 @@ def test_the_yaw_is_refined_on_the_side_faces(monkeypatch: pytest.MonkeyPatch) -
     assert seg.sides[2:4] == ("face", "face")
     np.testing.assert_allclose(seg.box.extents, size, rtol=0.002)
     monkeypatch.setattr(sizes, "face_yaw", lambda xyz, normals, yaw_deg: yaw_deg)
-    assert standing_object(cloud).box.extents[1] > 1.01 * size[1]
+    assert standing_object(cloud).box.extents[1] > 1.005 * size[1]
+
+
+def test_a_face_whose_points_stand_out_toward_its_top_edge_is_a_face() -> None:
+    # The seat's seen side as dense photo points give it: the matching windows straddling the
+    # seat's top and its side put the side's points out by up to 12 mm toward the top edge.
+    rng = np.random.default_rng(31)
+    size = np.array([1.5, 0.4, 0.45])
+    bench = _bench(rng, *size)
+    side = (bench[:, 1] > 0.19) & (bench[:, 2] > 0.39)
+    bench[side, 1] += 0.2 * (bench[side, 2] - 0.39)
+    cloud = _scene(rng, bench, size, 12.0)
+    seg = standing_object(cloud)
+    square = standing_object(cloud, fit=FaceFit(max_lean=0.0))  # the face must be square
+    assert seg.sides[2] == "face" and square.sides[2] == "edge"
+    assert abs(seg.box.extents[1] - size[1]) < 0.0075  # the face's median, not its outer points
+    assert abs(square.box.extents[1] - size[1]) > 0.012
