@@ -174,23 +174,28 @@ def registration_table(rows: list[dict[str, Any]]) -> tuple[str, list[str], list
     return (f"Registration against the truth (right: {limits})", header, out)
 
 
-def size_summary(agg: list[dict[str, Any]]) -> tuple[str, list[str], list[list[str]]]:
-    """Mean and largest absolute size error per scene and in all, beside the seed's Table 2."""
-    rows = []
-    every: list[float] = []
-    for g in agg:
+def size_summary(rows: list[dict[str, Any]]) -> tuple[str, list[str], list[list[str]]]:
+    """Mean and largest absolute size error per scene and in all, over every size of every
+    run (a mean over the runs first would let errors of opposite signs cancel), beside the
+    seed's Table 2."""
+    by_scene: dict[str, list[float]] = {}
+    for r in rows:
         errs = [
-            abs(v["mean"])
-            for k, v in g["stats"].items()
+            abs(v)
+            for k, v in r["values"].items()
             if k.endswith("_pct_diff") and not k.startswith("metrics.")
         ]
-        if errs:
-            every += errs
-            rows.append([g["scene"], f"{np.mean(errs):.2f}", f"{max(errs):.2f}", str(len(errs))])
+        by_scene.setdefault(r["scene"], []).extend(errs)
+    out = [
+        [scene, f"{np.mean(errs):.2f}", f"{max(errs):.2f}", str(len(errs))]
+        for scene, errs in sorted(by_scene.items())
+        if errs
+    ]
+    every = [e for errs in by_scene.values() for e in errs]
     if every:
-        rows.append(["all (fusion)", f"{np.mean(every):.2f}", f"{max(every):.2f}", str(len(every))])
+        out.append(["all (fusion)", f"{np.mean(every):.2f}", f"{max(every):.2f}", str(len(every))])
     seed = SEED_TABLE2_PCT
-    rows.append(
+    out.append(
         [
             "seed study, Table 2 (" + ", ".join(f"{v:.2f}" for v in seed) + ")",
             f"{np.mean(seed):.2f}",
@@ -199,7 +204,7 @@ def size_summary(agg: list[dict[str, Any]]) -> tuple[str, list[str], list[list[s
         ]
     )
     header = ["scene", "mean |size error| (%)", "largest |size error| (%)", "sizes"]
-    return ("Object sizes on the fused cloud: absolute errors, beside the seed's", header, rows)
+    return ("Object sizes on the fused cloud: absolute errors, beside the seed's", header, out)
 
 
 def to_markdown(title: str, tabs: list[tuple[str, list[str], list[list[str]]]]) -> str:
@@ -289,7 +294,7 @@ def main() -> int:
     title = f"Experiment {out.name}: {len(rows)} complete runs"
     outcomes = registration_outcomes(out)
     tabs = [registration_table(outcomes)] if outcomes else []
-    tabs += [size_summary(agg), *tables(agg)]
+    tabs += [size_summary(rows), *tables(agg)]
     write_text_atomic(out / "aggregate.md", to_markdown(title, tabs))
     write_text_atomic(out / "aggregate.html", to_html(title, tabs, agg))
     print(to_markdown(title, tabs))

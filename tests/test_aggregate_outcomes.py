@@ -50,3 +50,18 @@ def test_outcomes_separate_right_wrong_refused_and_failed(tmp_path: Path) -> Non
     total = dict(zip(header, table[-1], strict=True))
     assert total["runs"] == "4" and total["right"] == "1 (25 %)"
     assert total["refused"] == "1" and total["wrong accepted"] == "1"
+
+
+def test_size_errors_are_absolute_per_run_before_they_are_averaged() -> None:
+    # Two runs of one scene, +1 % and -1 % on the width: a mean over the runs first is 0 %.
+    def row(width_pct: float, length_pct: float) -> dict:  # type: ignore[type-arg]
+        values = {
+            "metrics_fused.bench.width_pct_diff": width_pct,
+            "metrics_fused.bench.length_pct_diff": length_pct,
+            "metrics.bench.width_pct_diff": 9.0,  # the LiDAR's, not the fused cloud's
+        }
+        return {"scene": "bench", "variant": "default", "repetition": "rep0", "values": values}
+
+    _, _, table = _script().size_summary([row(1.0, 0.2), row(-1.0, -0.2)])
+    assert table[0] == ["bench", "0.60", "1.00", "4"]
+    assert table[1][0] == "all (fusion)"
