@@ -51,12 +51,14 @@ class Challenge:
             with it).
         restart: the best distinct rival (fitness, share of the winner's, rotation and scale
             away), or None.
+        rival_T: that rival's alignment (centred frames), or None.
         steps: its step records.
     """
 
     T: Sim3
     start_scale: float
     restart: dict[str, Any] | None = None
+    rival_T: Sim3 | None = None
     steps: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -541,6 +543,7 @@ def challenge(
         loser = max(rivals, key=lambda t: t.fitness)
         c = ps_sub.xyz.mean(axis=0)
         moved = loser.T.apply(c) - winner.T.apply(c)
+        out.rival_T = loser.T
         out.restart = {
             "shift": float(np.linalg.norm(loser.T.t - winner.T.t)),
             "shift_along": [float(v) for v in moved / max(float(np.linalg.norm(moved)), 1e-300)],

@@ -89,13 +89,18 @@ def _ambiguity(result: RegistrationResult, checks: ChecksConfig) -> list[str]:
     if not restart or result.fitness <= 0:
         return []
     share = float(restart["share"])
-    if share < checks.max_rival_fitness:
+    # A twin must also fit the photographed object at the object's own resolution.
+    on_object = restart.get("object_share")
+    if share < checks.max_rival_fitness or (
+        on_object is not None and float(on_object) < checks.max_rival_fitness
+    ):
         return []
     along = restart.get("shift_along")
     axis = "" if along is None else ", ".join(f"{v:.2f}" for v in along)
     where = f" along ({axis}) (a symmetric or repeated structure)" if axis else ""
+    also = "" if on_object is None else f" ({float(on_object):.0%} on the photographed object)"
     return [
         f"ambiguous: a restart {restart['rotation_deg']:.1f}° / ×"
         f"{restart['scale_ratio']:.3f} / {restart.get('shift', 0.0):.3g} target units "
-        f"away{where} reaches {share:.0%} of the best fitness"
+        f"away{where} reaches {share:.0%} of the best fitness{also}"
     ]

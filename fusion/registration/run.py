@@ -40,7 +40,7 @@ from fusion.registration.prepared import (
     prepare_cloud,
     step_record,
 )
-from fusion.registration.preprocess import check_points, subsample
+from fusion.registration.preprocess import check_points, nn_distances, subsample
 from fusion.registration.shadow import seen_share
 from fusion.registration.template import BaseRegistrator, Job
 from fusion.sfm.gravity import rotation_onto
@@ -241,6 +241,70 @@ def prepare_near(
     return pt
 
 
+def _object_points(prep: Prepared, cfg: RegistrationConfig) -> F64 | None:
+    """The source points (centred) within ``object_reach`` focus radii of the photographed
+    object, or None without a focus, with too few of them, or when they are nearly the whole
+    cloud (nothing finer to fit)."""
+    reach = cfg.object_reach
+    if reach is None or prep.source_focus is None or prep.source_centred is None:
+        return None
+    centre, radius = prep.source_focus
+    near = prep.source_centred[inside_focus(prep.source_centred, (centre, reach * radius))]
+    if len(near) < 100 or len(near) > 0.9 * len(prep.source_centred):
+        return None
+    return near
+
+
+def object_rival_share(
+    prep: Prepared, T: Sim3, rival_T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
+) -> float | None:
+    """The rival's score on the photographed object at the object's own resolution, as a share
+    of the winner's: each fitted on the object from where it ended (the fine chain on the
+    source within ``object_reach`` focus radii and the scan near it), then scored on the
+    scan's own points within ``checks.rival_distance`` of that resolution (fitness times
+    structure-weighted fitness; 0 where the fit's scale ran away). A statue's half-turned
+    twin fits the statue and the floor at the whole clouds' resolution (17 cm on the hard
+    scene: 95 % of the right alignment) but not its arm and book at 5 cm; a twin of a truly
+    symmetric object fits there too. None without a focus."""
+    near = _object_points(prep, cfg)
+    if near is None:
+        return None
+    from scipy.spatial import cKDTree
+
+    ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
+    weights = structure_weights(ps_obj.xyz)
+    name = f"{target_name} (near the photographed object)"
+    scores = []
+    inlier = None
+    for t in (T, rival_T):
+        pt_obj = prepare_near(prep, t.apply(ps_obj.xyz), cfg, seed, name)
+        t_obj, _ = fine_chain(ps_obj, pt_obj, t, cfg, seed)
+        if inlier is None:  # both scored at the winner's resolution, on the scan's own points
+            inlier = cfg.checks.rival_distance * max(pt_obj.voxel, t_obj.scale * ps_obj.voxel)
+        moved = t_obj.apply(ps_obj.xyz)
+        scan = prep.target_centred[near_mask(prep.target_centred, moved, inlier)]
+        # A copy shrunk onto a patch of floor fits better than anything: a fit whose scale
+        # ran from the winner's by more than the fine chain may change it is no twin.
+        ran_away = abs(np.log(t_obj.scale / T.scale)) > np.log(cfg.checks.max_fine_scale_change)
+        if len(scan) == 0 or ran_away:
+            scores.append(0.0)
+            continue
+        on_scan = nn_distances(moved, cKDTree(scan), inlier) <= inlier
+        # As the restarts are ranked (rival_score): the fitness, which a twin with a part of
+        # the object left off the scan loses, times the structure share, which it keeps
+        # where the part's faces are flat.
+        scores.append(float(on_scan.mean()) * weighted_share(weights, on_scan))
+        log.debug(
+            "object score %.3f (inlier %.3f, %d scan points, scale %.4f, %.1f deg from T)",
+            scores[-1],
+            inlier,
+            len(scan),
+            t_obj.scale,
+            (t_obj.inverse() @ T).rotation_angle_deg(),
+        )
+    return scores[1] / max(scores[0], 1e-12)
+
+
 def object_refine(
     prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
 ) -> Sim3:
@@ -253,14 +317,10 @@ def object_refine(
     off in scale (4.6 cm at the statue) passed every check. Fitted at its own resolution the
     object leaves that minimum (from the wrong and the right start alike it ended within
     0.25 % and 9 mm of the truth), and the whole clouds then settle in the right one."""
-    reach = cfg.object_reach
-    if reach is None or prep.source_focus is None or prep.source_centred is None:
+    near = _object_points(prep, cfg)
+    if near is None:
         return T
     t0 = time.perf_counter()
-    centre, radius = prep.source_focus
-    near = prep.source_centred[inside_focus(prep.source_centred, (centre, reach * radius))]
-    if len(near) < 100 or len(near) > 0.9 * len(prep.source_centred):
-        return T  # too little of the object, or the object is the whole cloud: nothing finer
     ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
     name = f"{target_name} (near the photographed object)"
     pt_obj = prepare_near(prep, T.apply(ps_obj.xyz), cfg, seed, name)
@@ -502,4 +562,12 @@ def register_once(
         )
         prep.steps.extend(steps)
     challenged.T = object_refine(prep, challenged.T, cfg, seed, target_name)
+    restart, rival_T = challenged.restart, challenged.rival_T
+    twin = restart is not None and restart["share"] >= cfg.checks.max_rival_fitness
+    if twin and restart is not None and rival_T is not None:  # judge it on the object too
+        t1 = time.perf_counter()
+        share = object_rival_share(prep, challenged.T, rival_T, cfg, seed, target_name)
+        if share is not None:
+            restart["object_share"] = share
+            prep.steps.append({"step": "rival on the object", "time_s": time.perf_counter() - t1})
     return finish(prep, challenged.T, coarse, challenged, cfg, time.perf_counter() - t0)

@@ -39,6 +39,17 @@ def test_the_refusal_says_whether_the_place_was_not_found() -> None:
     check_result(_result(0.98, 0.5), checks, resolution=0.01, coarse=None)  # passes
 
 
+def test_a_twin_must_also_fit_the_photographed_object() -> None:
+    checks = ChecksConfig()
+    off_object = _result(0.98, 0.99)
+    off_object.diagnostics["restart"]["object_share"] = 0.6  # it leaves the object's detail off
+    check_result(off_object, checks, resolution=0.01, coarse=None)  # passes
+    on_object = _result(0.98, 0.99)
+    on_object.diagnostics["restart"]["object_share"] = 0.97
+    with pytest.raises(RegistrationFailed, match="97% on the photographed object"):
+        check_result(on_object, checks, resolution=0.01, coarse=None)
+
+
 def _pair() -> tuple[np.ndarray, np.ndarray, Sim3]:
     rng = np.random.default_rng(1)
     scan = room(rng).sample(rng, 60.0)

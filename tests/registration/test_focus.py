@@ -108,3 +108,42 @@ def test_the_result_is_polished_on_the_room_around_the_object() -> None:
 
     assert error_at_object_m(20_000) < 0.002
     assert error_at_object_m(None) > 0.01  # without the polish the room's distortion wins
+
+
+def _statue_scan(rng: np.random.Generator, with_step: bool) -> np.ndarray:
+    """A 0.8 × 0.6 × 1 m block on a floor between two far walls, with a 0.5 m step against
+    one side or none (then it is the same half turned about its axis)."""
+    from fusion.synth.interiors import Rect, box_rects
+
+    rects = [Rect(2, 0.0, (-3, -3), (3, 3)), Rect(0, -3.0, (-3, 0), (3, 2.5))]
+    rects += [Rect(0, 3.0, (-3, 0), (3, 2.5)), *box_rects((-0.4, -0.3, 0.0), (0.4, 0.3, 1.0))]
+    if with_step:
+        rects += box_rects((0.4, -0.3, 0.0), (0.9, 0.3, 0.5))
+    return np.concatenate([r.sample(rng, 3000.0) for r in rects])
+
+
+def test_a_twin_of_the_object_is_judged_on_the_object_at_its_own_resolution() -> None:
+    """The block's half-turned twin about its own axis: with a step on one side the twin
+    leaves the step off the scan (no twin); without one it is a true twin."""
+    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.run import object_rival_share, prepare
+    from fusion.types import Sim3
+
+    turn = Sim3(1.0, np.diag([-1.0, -1.0, 1.0]), np.zeros(3))  # half a turn about z
+    shares = []
+    for with_step in (True, False):
+        rng = np.random.default_rng(7)
+        scan = _statue_scan(rng, with_step)
+        photographed = np.linalg.norm(scan[:, :2], axis=1) < 1.5
+        source = scan[photographed] + rng.normal(0.0, 0.003, (int(photographed.sum()), 3))
+        focus = FocusConfig(centre=[0.0, 0.0, 0.5], radius=0.5)
+        cfg = RegistrationConfig(hints=HintsConfig(source_up=[0.0, 0.0, 1.0], source_focus=focus))
+        prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
+        T_true = prep.to_target @ prep.to_source.inverse()
+        T_twin = prep.to_target @ turn @ prep.to_source.inverse()
+        share = object_rival_share(prep, T_true, T_twin, cfg, 0, "scan")
+        assert share is not None
+        shares.append(share)
+    with_step_share, symmetric_share = shares
+    assert with_step_share < 0.9
+    assert symmetric_share >= cfg.checks.max_rival_fitness  # a true twin stays ambiguous
