@@ -302,14 +302,23 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         if len(fs.xyz) < 10 or len(ft.xyz) < 10:
             return None, None, {"scale": s, "skipped": "too few points"}
         try:
-            T_h = Sim3.from_matrix(self._match(fs, ft, voxel, seed))
+            models = [Sim3.from_matrix(M) for M in self._models(fs, ft, voxel, seed)]
         except ValueError:
             return None, None, {"scale": s, "skipped": "degenerate"}
-        scored = self._scored(search, fs, ft, T_h, s)
-        if scored is None:
-            return None, None, {"scale": s, "skipped": f"scale drift {T_h.scale:.3f}"}
-        fitness, T = scored
-        return fitness, T, {"scale": s, "fitness": fitness, "result_scale": T.scale}
+        # Each model refined and scored on the coarse clouds; the best fitness stands.
+        scored = [x for x in (self._scored(search, fs, ft, T_h, s) for T_h in models) if x]
+        if not scored:
+            drift = ", ".join(f"{T_h.scale:.3f}" for T_h in models)
+            return None, None, {"scale": s, "skipped": f"scale drift {drift}"}
+        fitness, T = max(scored, key=lambda x: x[0])
+        record: dict[str, object] = {"scale": s, "fitness": fitness, "result_scale": T.scale}
+        if len(models) > 1:
+            record["models"] = len(models)
+        return fitness, T, record
+
+    def _models(self, src: Any, tgt: Any, voxel: float, seed: int) -> list[F64]:
+        """The 4 × 4 candidate transforms of one scale hypothesis (:meth:`_match`'s one)."""
+        return [self._match(src, tgt, voxel, seed)]
 
     def _source_features(self, search: _Search, voxel_fraction: float) -> Features:
         """The centred, unscaled source's features at ``voxel_fraction × r_s``, computed once.

@@ -47,8 +47,16 @@ class UprightFpfhConfig(_FeatureConfig):
 
     type: Literal["upright_fpfh"] = "upright_fpfh"
     """`upright_fpfh`."""
-    max_iterations: int = Field(default=20_000, gt=0)
-    """Two-point samples drawn per scale hypothesis."""
+    max_iterations: int = Field(default=200_000, gt=0)
+    """At most this many two-point samples per scale hypothesis (in batches of 4,000, each
+    screened on a share of the pairs); see `samples_per_pair`."""
+    samples_per_pair: float = Field(default=20.0, gt=0)
+    """Two-point samples drawn per scale hypothesis for each feature-space pair, at least
+    20,000 and at most `max_iterations`: the second point of a sample is any pair, so the
+    chance that it is a right one falls as the pairs grow in number. On the hard scene's
+    dense cloud (a statue 0.1 % of a building's scan, 10,221 pairs) 20,000 samples found the
+    right model in none of 8 seeds; 200,000 (with `top_models`) in 5 of 8, for about 3 s
+    more per search."""
     max_points: int = Field(default=6000, gt=10)
     """At most this many source points enter the feature matching (random subset): with the
     coarse voxel set by the photographed object (`focus_voxels`) a photo cloud has tens of
@@ -79,6 +87,13 @@ class UprightFpfhConfig(_FeatureConfig):
     baselines give a noisy yaw)."""
     mutual_filter: bool = False
     """Keep only mutual nearest neighbours in feature space (fewer, surer pairs)."""
+    top_models: int = Field(default=5, ge=1)
+    """Each hypothesis keeps this many distinct samples (yaw, scale, position) that put the
+    most probe points on the target; each is refined and scored on the coarse clouds, and
+    the best fitness stands. The probe count alone favours a building's wrong turns, whose
+    floors and walls take as many probe points as the photographed room does: on the hard
+    scene's dense cloud the right model was seldom the first but often among the first
+    few, and refined it fits best (coarse fitness 0.80-0.84 against 0.6-0.7)."""
     focus_voxels: float | None = Field(default=12.0, gt=0)
     """With the photographed object known: the coarse voxel is its focus radius over this
     (instead of `voxel_fraction` × the source's robust radius, which a far-reaching floor
@@ -98,6 +113,8 @@ class UprightFpfhConfig(_FeatureConfig):
 
 _BATCH = 4000
 """Two-point samples drawn and scored at once."""
+_MIN_SAMPLES = 20_000
+"""Two-point samples per scale hypothesis however few the pairs (see `samples_per_pair`)."""
 _SCREEN_PAIRS = 600
 """Correspondences every sample's model is first scored on (a random share)."""
 _SCREEN_KEEP = 40
@@ -214,6 +231,12 @@ class UprightFpfh(_FeatureRegistrator):
     def _match(self, src: Any, tgt: Any, voxel: float, seed: int) -> F64:  # type: ignore[override]
         """The 4 × 4 best upright similarity of the FPFH correspondences of the source and
         target :class:`~fusion.registration.preprocess.Features` (numpy sampler, ``seed``)."""
+        return self._models(src, tgt, voxel, seed)[0]
+
+    def _models(self, src: Any, tgt: Any, voxel: float, seed: int) -> list[F64]:
+        """The 4 × 4 upright similarities of the ``top_models`` best distinct samples (most
+        probe points on the target first) of the FPFH correspondences of the source and
+        target :class:`~fusion.registration.preprocess.Features` (numpy sampler, ``seed``)."""
         cfg = self.cfg
         assert isinstance(cfg, UprightFpfhConfig)
         fs, ft = _features(src.fpfh), _features(tgt.fpfh)
@@ -226,12 +249,13 @@ class UprightFpfh(_FeatureRegistrator):
         # anywhere: the object's pairs are the likeliest right, and the room around it tells
         # the right turn from the object's own symmetric twins.
         first = np.flatnonzero(self._near_focus(p))
+        samples = min(cfg.max_iterations, max(_MIN_SAMPLES, int(cfg.samples_per_pair * len(p))))
         dist = cfg.distance_factor * voxel
         rng = np.random.default_rng(seed)
         probe = self._probe(src.xyz[ks], near[ks], rng)
         tree = cKDTree(tgt.xyz)
-        best, best_score = None, -1.0
-        for _ in range(max(1, cfg.max_iterations // _BATCH)):
+        kept = _Models(cfg.top_models, cfg.min_sample_spacing * voxel)
+        for _ in range(max(1, samples // _BATCH)):
             i, j = first[rng.integers(0, len(first), _BATCH)], rng.integers(0, len(p), _BATCH)
             keep = self._plausible(p, q, i, j, voxel)
             if not keep.any():
@@ -245,15 +269,12 @@ class UprightFpfh(_FeatureRegistrator):
             yaw, scale, t = yaw[top], scale[top], t[top]
             # (A wrong model can gather more pairs than the right one: FPFH of a photo cloud
             # and of a scan agree on few points, and a room repeats its edges.)
-            scores = self._overlap(probe, tree, yaw, scale, t, dist)
-            k = int(np.argmax(scores))
-            if scores[k] > best_score:
-                best_score, best = float(scores[k]), (float(yaw[k]), float(scale[k]), t[k])
-        if best is None:
+            kept.add(self._overlap(probe, tree, yaw, scale, t, dist), yaw, scale, t)
+        if not kept.models:
             raise ValueError("no plausible sample")
-        # The best sample's own model: a least-squares refit over its inliers, wrong pairs
-        # among them, would shrink the scale (regression dilution); ICP refines it next.
-        return _matrix(*best)
+        # The samples' own models: a least-squares refit over their inliers, wrong pairs
+        # among them, would shrink the scale (regression dilution); ICP refines them next.
+        return [_matrix(yaw, scale, t) for _, yaw, scale, t in kept.models]
 
     @staticmethod
     def _probe(xyz: F64, near: np.ndarray, rng: np.random.Generator) -> F64:
@@ -318,6 +339,44 @@ class UprightFpfh(_FeatureRegistrator):
             d2 = np.sum((_moved(p, yaw[b], scale[b], t[b]) - q[None]) ** 2, axis=2)
             out[b] = (d2 <= dist * dist).sum(axis=1)
         return out
+
+
+class _Models:
+    """The ``size`` best-scoring distinct upright models seen so far: two are the same when
+    their yaws are within ``_SAME_YAW_DEG``, their scales within ``_SAME_SCALE`` and their
+    translations (where the centred source's origin goes) within ``same_m``."""
+
+    def __init__(self, size: int, same_m: float) -> None:
+        self.size, self.same_m = size, same_m
+        self.models: list[tuple[float, float, float, F64]] = []  # (score, yaw, scale, t)
+
+    def add(self, scores: F64, yaw: F64, scale: F64, t: F64) -> None:
+        """Merge a batch's models (each with its score) into the best distinct ones."""
+        pool = self.models + [
+            (float(scores[k]), float(yaw[k]), float(scale[k]), t[k]) for k in range(len(scores))
+        ]
+        pool.sort(key=lambda m: -m[0])
+        out: list[tuple[float, float, float, F64]] = []
+        for m in pool:
+            if len(out) == self.size:
+                break
+            if not any(self._same(m, o) for o in out):
+                out.append(m)
+        self.models = out
+
+    def _same(self, a: tuple[float, float, float, F64], b: tuple[float, float, float, F64]) -> bool:
+        turn = abs((a[1] - b[1] + np.pi) % (2 * np.pi) - np.pi)
+        return bool(
+            turn <= np.radians(_SAME_YAW_DEG)
+            and abs(np.log(a[2] / b[2])) <= np.log(_SAME_SCALE)
+            and np.linalg.norm(a[3] - b[3]) <= self.same_m
+        )
+
+
+_SAME_YAW_DEG = 5.0
+"""Models whose yaws differ by less are the same alignment (with the other two alike)."""
+_SAME_SCALE = 1.05
+"""Models whose scales differ by less than this factor are the same alignment."""
 
 
 def _moved(p: F64, yaw: F64, scale: F64, t: F64) -> F64:
