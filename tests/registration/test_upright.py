@@ -61,6 +61,20 @@ def test_two_point_models_recover_an_upright_similarity() -> None:
     assert np.allclose(fit_upright(p, q), T.matrix, atol=1e-9)
 
 
+def test_each_hypothesis_keeps_its_best_distinct_models() -> None:
+    """A model 1 degree and 1 cm from a better one is the same alignment; a model half a turn
+    away is another, kept though it scored lower; the worst distinct one is dropped."""
+    from fusion.registration.classical.upright import _Models
+
+    kept = _Models(size=2, same_m=0.05)
+    yaw = np.radians([10.0, 11.0, 190.0, 100.0])
+    t = np.array([[1.0, 0.0, 0.0], [1.01, 0.0, 0.0], [1.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    kept.add(np.array([0.9, 0.95]), yaw[:2], np.ones(2), t[:2])
+    kept.add(np.array([0.5, 0.4]), yaw[2:], np.ones(2), t[2:])
+    assert [round(float(np.degrees(m[1]))) for m in kept.models] == [11, 190]
+    assert [m[0] for m in kept.models] == [0.95, 0.5]
+
+
 def test_a_wrong_up_direction_is_refused_not_tilted_into_place() -> None:
     scan, rooms = _building(3, rooms=1)
     T_photo_scan = _photo_frame(6)
