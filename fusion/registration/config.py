@@ -292,16 +292,21 @@ class RegistrationConfig(StrictModel):
     """With several fine steps, the first runs on a random subset of this many preprocessed
     source points (it only brings the coarse alignment into the next step's range; the later
     steps use every point). Null: every point."""
-    attempts: int = Field(default=3, ge=1)
+    attempts: int = Field(default=5, ge=1)
     """With a coarse step, a result refused as not found (fitness, structure, coverage,
     scale: not a rival twin or a weak direction alone) is searched again with another seed,
     up to this many times in all (the coarse search is random: on one bench's photo cloud
-    one seed in two missed the right model)."""
+    one seed in two missed the right model; on one of four fresh dense clouds of the hard
+    scene the first three seeds missed it and the fourth found it). Photos of another place
+    are refused after every attempt: 5 take about 100 s on the hard scene."""
     object_reach: float | None = Field(default=1.5, gt=0)
     """With `hints.source_focus` (the photographed object), the result is refined on the
     source points within this many focus radii of it at their own resolution, then on the
     whole clouds again (a photo cloud of a whole room is prepared too coarsely to pin the
     object). Null: no such step."""
+    object_rounds: int = Field(default=3, ge=1)
+    """The object's fit is run again from its own result while it moves the source by more
+    than half the object's resolution, up to this many rounds in all."""
     polish_reach: float = Field(default=6.0, gt=0)
     """After the object's fit, the result is refined once more on the source points within
     this many focus radii of the object (the object and the room around it) ..."""

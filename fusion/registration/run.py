@@ -10,6 +10,7 @@ function of its own (:func:`prepare`, :func:`coarse_step`, :func:`focus_target`,
 from __future__ import annotations
 
 import logging
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -255,17 +256,18 @@ def _object_points(prep: Prepared, cfg: RegistrationConfig) -> F64 | None:
     return near
 
 
-def object_rival_share(
-    prep: Prepared, T: Sim3, rival_T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
-) -> float | None:
-    """The rival's score on the photographed object at the object's own resolution, as a share
-    of the winner's: each fitted on the object from where it ended (the fine chain on the
-    source within ``object_reach`` focus radii and the scan near it), then scored on the
-    scan's own points within ``checks.rival_distance`` of that resolution (fitness times
-    structure-weighted fitness; 0 where the fit's scale ran away). A statue's half-turned
-    twin fits the statue and the floor at the whole clouds' resolution (17 cm on the hard
-    scene: 95 % of the right alignment) but not its arm and book at 5 cm; a twin of a truly
-    symmetric object fits there too. None without a focus."""
+def object_fits(
+    prep: Prepared, starts: list[Sim3], cfg: RegistrationConfig, seed: int, target_name: str
+) -> list[tuple[float, Sim3]] | None:
+    """Each of ``starts`` fitted on the photographed object at the object's own resolution and
+    scored there: (score, fitted alignment) each, or None without a focus. The fine chain runs
+    on the source within ``object_reach`` focus radii and the scan near it; the score, on the
+    scan's own points within ``checks.rival_distance`` of the first start's resolution, is
+    the fitness times the structure-weighted fitness, as the restarts are ranked (a twin that
+    leaves a part of the object off the scan loses the fitness, and keeps the structure share
+    where the part's faces are flat); 0 where the fit's scale ran from its start's by more
+    than the fine chain may change it (a copy shrunk onto a patch of floor fits better than
+    anything)."""
     near = _object_points(prep, cfg)
     if near is None:
         return None
@@ -274,35 +276,86 @@ def object_rival_share(
     ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
     weights = structure_weights(ps_obj.xyz)
     name = f"{target_name} (near the photographed object)"
-    scores = []
+    out: list[tuple[float, Sim3]] = []
     inlier = None
-    for t in (T, rival_T):
+    for t in starts:
         pt_obj = prepare_near(prep, t.apply(ps_obj.xyz), cfg, seed, name)
         t_obj, _ = fine_chain(ps_obj, pt_obj, t, cfg, seed)
-        if inlier is None:  # both scored at the winner's resolution, on the scan's own points
+        if inlier is None:  # every start scored at the first one's resolution
             inlier = cfg.checks.rival_distance * max(pt_obj.voxel, t_obj.scale * ps_obj.voxel)
         moved = t_obj.apply(ps_obj.xyz)
         scan = prep.target_centred[near_mask(prep.target_centred, moved, inlier)]
-        # A copy shrunk onto a patch of floor fits better than anything: a fit whose scale
-        # ran from the winner's by more than the fine chain may change it is no twin.
-        ran_away = abs(np.log(t_obj.scale / T.scale)) > np.log(cfg.checks.max_fine_scale_change)
+        ran_away = abs(np.log(t_obj.scale / t.scale)) > np.log(cfg.checks.max_fine_scale_change)
         if len(scan) == 0 or ran_away:
-            scores.append(0.0)
+            out.append((0.0, t_obj))
             continue
         on_scan = nn_distances(moved, cKDTree(scan), inlier) <= inlier
-        # As the restarts are ranked (rival_score): the fitness, which a twin with a part of
-        # the object left off the scan loses, times the structure share, which it keeps
-        # where the part's faces are flat.
-        scores.append(float(on_scan.mean()) * weighted_share(weights, on_scan))
+        out.append((float(on_scan.mean()) * weighted_share(weights, on_scan), t_obj))
         log.debug(
-            "object score %.3f (inlier %.3f, %d scan points, scale %.4f, %.1f deg from T)",
-            scores[-1],
+            "object score %.3f (inlier %.3f, %d scan points, scale %.4f, %.1f deg from its start)",
+            out[-1][0],
             inlier,
             len(scan),
             t_obj.scale,
-            (t_obj.inverse() @ T).rotation_angle_deg(),
+            (t_obj.inverse() @ t).rotation_angle_deg(),
         )
-    return scores[1] / max(scores[0], 1e-12)
+    return out
+
+
+def object_rival_share(
+    prep: Prepared, T: Sim3, rival_T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
+) -> float | None:
+    """The rival's :func:`object_fits` score as a share of the winner's (None without a
+    focus; infinite when only the rival fits). A statue's half-turned twin fits the statue
+    and the floor at the whole clouds' resolution (17 cm on the hard scene: 95 % of the right
+    alignment) but not its arm and book at 5 cm; a twin of a truly symmetric object fits
+    there too."""
+    fits = object_fits(prep, [T, rival_T], cfg, seed, target_name)
+    if fits is None:
+        return None
+    (winner, _), (rival, _) = fits
+    return rival / winner if winner > 0 else (math.inf if rival > 0 else 1.0)
+
+
+def judge_rival_on_object(
+    prep: Prepared, challenged: Challenge, cfg: RegistrationConfig, seed: int, target_name: str
+) -> None:
+    """A rival that reaches ``checks.max_rival_fitness`` of the winner on the whole clouds is
+    judged on the photographed object (:func:`object_fits`): its share there is recorded in
+    the restart record (``object_share``, which the ambiguity check reads), and a rival that
+    the winner does not reach there within that share takes the winner's place (refined on
+    the object), the winner becoming its rival. On the hard scene a room 10.9 m away, as
+    good on the whole clouds (100 %), had won; fitted on the statue its scale ran away, and
+    the rival, the right place, fitted it."""
+    restart, rival_T = challenged.restart, challenged.rival_T
+    if restart is None or rival_T is None or restart["share"] < cfg.checks.max_rival_fitness:
+        return
+    t0 = time.perf_counter()
+    fits = object_fits(prep, [challenged.T, rival_T], cfg, seed, target_name)
+    if fits is None:
+        return
+    (winner, _), (rival, rival_fit) = fits
+    step: dict[str, Any] = {"step": "rival on the object", "scores": [winner, rival]}
+    if rival * cfg.checks.max_rival_fitness > winner:
+        log.info(
+            "the rival fits the photographed object better (%.3f > %.3f); taking it", rival, winner
+        )
+        share = float(restart["share"])
+        challenged.rival_T, challenged.T = (
+            challenged.T,
+            refine_on_object(prep, rival_fit, cfg, seed, target_name),
+        )
+        restart.update(
+            fitness=float(restart["fitness"]) / max(share, 1e-12),
+            share=1.0 / max(share, 1e-12),
+            scale_ratio=1.0 / float(restart["scale_ratio"]),
+            shift_along=[-float(v) for v in restart.get("shift_along", [])],
+        )
+        winner, rival = rival, winner
+        step["swapped"] = True
+    restart["object_share"] = rival / winner if winner > 0 else 1.0
+    step["time_s"] = time.perf_counter() - t0
+    prep.steps.append(step)
 
 
 def object_refine(
@@ -344,6 +397,23 @@ def object_refine(
         }
     )
     return T_back if kept else T
+
+
+def refine_on_object(
+    prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
+) -> Sim3:
+    """:func:`object_refine` again from its own result while it moves the source by more
+    than half the object's resolution, at most ``object_rounds`` times in all. From a start
+    1.3 % off in scale on a fresh hard-scene cloud one round moved the statue 6.4 cm and
+    stopped 27 mm and 0.28 % from the truth, all checks passed; a second round from there
+    ended 2.0 mm and 0.03 % off, as it does from the true alignment."""
+    for _ in range(cfg.object_rounds):
+        before = len(prep.steps)
+        T = object_refine(prep, T, cfg, seed, target_name)
+        step = prep.steps[-1] if len(prep.steps) > before else None
+        if step is None or not step["kept"] or step["moved"] <= 0.5 * step["resolution"]:
+            break
+    return T
 
 
 def _polish(
@@ -561,13 +631,6 @@ def register_once(
             prep.ps, prep.pt, challenged.T, cfg, seed, first_points=cfg.fine_first_points
         )
         prep.steps.extend(steps)
-    challenged.T = object_refine(prep, challenged.T, cfg, seed, target_name)
-    restart, rival_T = challenged.restart, challenged.rival_T
-    twin = restart is not None and restart["share"] >= cfg.checks.max_rival_fitness
-    if twin and restart is not None and rival_T is not None:  # judge it on the object too
-        t1 = time.perf_counter()
-        share = object_rival_share(prep, challenged.T, rival_T, cfg, seed, target_name)
-        if share is not None:
-            restart["object_share"] = share
-            prep.steps.append({"step": "rival on the object", "time_s": time.perf_counter() - t1})
+    challenged.T = refine_on_object(prep, challenged.T, cfg, seed, target_name)
+    judge_rival_on_object(prep, challenged, cfg, seed, target_name)
     return finish(prep, challenged.T, coarse, challenged, cfg, time.perf_counter() - t0)

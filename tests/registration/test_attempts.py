@@ -73,14 +73,14 @@ def test_a_search_refused_as_not_found_runs_again_with_another_seed(
     out = run.register_clouds(source, target, RegistrationConfig(), seed=5)
     assert seeds == [5, 5 + 1009]
     attempt = out.result.diagnostics["attempt"]
-    assert {k: attempt[k] for k in ("number", "of", "seed")} == {"number": 2, "of": 3, "seed": 1014}
+    assert {k: attempt[k] for k in ("number", "of", "seed")} == {"number": 2, "of": 5, "seed": 1014}
     assert attempt["time_s_all"] >= out.result.runtime_s
     T = out.result.T_target_source
     assert (T_true.inverse() @ T).rotation_angle_deg() < 0.5
     assert T.scale / T_true.scale == pytest.approx(1.0, abs=0.005)
 
 
-@pytest.mark.parametrize(("misfit", "calls"), [(True, 3), (False, 1)])
+@pytest.mark.parametrize(("misfit", "calls"), [(True, 5), (False, 1)])
 def test_refusals_end_after_the_attempts_or_at_once_for_a_twin(
     monkeypatch: pytest.MonkeyPatch, misfit: bool, calls: int
 ) -> None:
@@ -94,7 +94,7 @@ def test_refusals_end_after_the_attempts_or_at_once_for_a_twin(
     with pytest.raises(RegistrationFailed) as exc:
         run.register_clouds(np.zeros((5, 3)), np.zeros((5, 3)), RegistrationConfig(), seed=0)
     assert len(seeds) == calls
-    assert ("refused in each of 3 attempts" in str(exc.value)) is misfit
+    assert ("refused in each of 5 attempts" in str(exc.value)) is misfit
     # Without a coarse step the result does not depend on a seed: one attempt.
     seeds.clear()
     with pytest.raises(RegistrationFailed):

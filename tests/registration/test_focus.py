@@ -76,6 +76,32 @@ def test_the_result_is_refined_on_the_photographed_object_at_its_own_resolution(
     assert np.linalg.norm(T.apply(c) - T_true.apply(c)) < 0.01
 
 
+def test_the_object_is_fitted_again_while_its_fit_moves_it() -> None:
+    """From 5 % off in scale and 10 cm off, the first round moves the source by more than
+    half the object's resolution and a second round follows (and stays); from the truth one
+    round does."""
+    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.run import prepare, refine_on_object
+    from fusion.synth.interiors import room
+    from fusion.types import Sim3
+
+    rng = np.random.default_rng(3)
+    scan = room(rng).sample(rng, 400.0)
+    focus = FocusConfig(centre=np.median(scan, axis=0).tolist(), radius=1.0)
+    cfg = RegistrationConfig(hints=HintsConfig(source_up=[0.0, 0.0, 1.0], source_focus=focus))
+    source = scan + rng.normal(0.0, 0.003, scan.shape)
+    rounds = []
+    for off in (Sim3(1.05, np.eye(3), np.array([0.1, 0.0, 0.0])), Sim3.identity()):
+        prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
+        T_true = prep.to_target @ prep.to_source.inverse()
+        T = refine_on_object(prep, off @ T_true, cfg, 0, "scan")
+        fits = [s for s in prep.steps if s["step"] == "object_refine"]
+        rounds.append(len(fits))
+        assert fits[-1]["moved"] <= 0.5 * fits[-1]["resolution"]
+        assert abs(T.scale / T_true.scale - 1.0) < 0.002
+    assert rounds == [2, 1]
+
+
 def test_the_result_is_polished_on_the_room_around_the_object() -> None:
     """The photo cloud's room is distorted away from the object (2 % per metre beyond 1.6 m,
     as SfM drifts far from where the photos look): the whole clouds' fit is pulled off at the
@@ -147,3 +173,30 @@ def test_a_twin_of_the_object_is_judged_on_the_object_at_its_own_resolution() ->
     with_step_share, symmetric_share = shares
     assert with_step_share < 0.9
     assert symmetric_share >= cfg.checks.max_rival_fitness  # a true twin stays ambiguous
+
+
+def test_a_rival_that_fits_the_object_better_takes_the_winners_place() -> None:
+    """The block with a step, its half-turned twin the winner and the truth its rival: judged
+    on the object the rival fits where the twin does not, and wins."""
+    from fusion.registration.challenge import Challenge
+    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.run import judge_rival_on_object, prepare
+    from fusion.types import Sim3
+
+    rng = np.random.default_rng(7)
+    scan = _statue_scan(rng, with_step=True)
+    photographed = np.linalg.norm(scan[:, :2], axis=1) < 1.5
+    source = scan[photographed] + rng.normal(0.0, 0.003, (int(photographed.sum()), 3))
+    focus = FocusConfig(centre=[0.0, 0.0, 0.5], radius=0.5)
+    cfg = RegistrationConfig(hints=HintsConfig(source_up=[0.0, 0.0, 1.0], source_focus=focus))
+    prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
+    T_true = prep.to_target @ prep.to_source.inverse()
+    turn = Sim3(1.0, np.diag([-1.0, -1.0, 1.0]), np.zeros(3))
+    T_twin = prep.to_target @ turn @ prep.to_source.inverse()
+    restart = {"share": 0.99, "fitness": 0.9, "scale_ratio": 1.0, "rotation_deg": 180.0}
+    challenged = Challenge(T=T_twin, start_scale=1.0, restart=restart, rival_T=T_true)
+    judge_rival_on_object(prep, challenged, cfg, 0, "scan")
+    assert (challenged.T.inverse() @ T_true).rotation_angle_deg() < 1.0
+    assert challenged.rival_T is T_twin
+    assert restart["object_share"] < cfg.checks.max_rival_fitness
+    assert prep.steps[-1]["step"] == "rival on the object" and prep.steps[-1]["swapped"]

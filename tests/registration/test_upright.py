@@ -79,7 +79,9 @@ def test_a_wrong_up_direction_is_refused_not_tilted_into_place() -> None:
     scan, rooms = _building(3, rooms=1)
     T_photo_scan = _photo_frame(6)
     wrong_up = (rotation_about([0.0, 1.0, 0.0], 40.0) @ np.asarray(_up(T_photo_scan))).tolist()
-    cfg = RegistrationConfig.model_validate({**UPRIGHT, "hints": {"source_up": wrong_up}})
+    # One attempt: the tilt check refuses each alike (the attempts are test_attempts').
+    hints = {"source_up": wrong_up}
+    cfg = RegistrationConfig.model_validate({**UPRIGHT, "hints": hints, "attempts": 1})
     with pytest.raises(RegistrationFailed, match="tilts the levelled source|not found"):
         register_clouds(T_photo_scan.apply(rooms[0]), scan, cfg, seed=0)
 

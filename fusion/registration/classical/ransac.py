@@ -168,6 +168,9 @@ class _Search:
     cache: dict[float, Features] = field(default_factory=dict)
     targets: dict[tuple[float, int], Features] = field(default_factory=dict)
     tried: list[dict[str, object]] = field(default_factory=list)
+    runner_ups: list[tuple[float, Sim3]] = field(default_factory=list)
+    """The models of each hypothesis below its best (fitness, T mapping the init-mapped
+    source): alternatives, not winners."""
 
 
 class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
@@ -225,8 +228,10 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
             # Screened hypotheses stay available as alternatives (for restarts), ranked below
             # the final ones.
             screened = [(0.5 * f, T) for f, T in screened]
+        search.runner_ups = []  # the final pass's own
         final = self._pass(search, order, cfg.voxel_fraction, "final", 1000)
         candidates = [(f, T @ T0) for f, T in final]
+        screened += [(f, T @ T0) for f, T in search.runner_ups]
         accept = cfg.accept_fitness if cfg.accept_fitness is not None else math.inf
         extra: list[tuple[float, Sim3]] = []
         if not any(f >= accept for f, _ in final):
@@ -285,7 +290,13 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         if not candidates:
             return Estimate(T0, False, len(search.tried), diagnostics, (0.0, float("inf")))
         fitness, T = max(candidates, key=lambda c: c[0])
-        alternatives = _alternatives(candidates + screened, T, self.cfg.alternatives + extra)
+        # Alignments that put the source's centre more than its robust radius apart are
+        # distinct places, whatever their turns (another room of a building).
+        centre = T0.inverse().apply(search.c_s[None])[0]
+        apart = search.r_s * T.scale / T0.scale
+        alternatives = _alternatives(
+            candidates + screened, T, self.cfg.alternatives + extra, centre, apart
+        )
         log.debug("coarse: best fitness %.3f, scale %.4g", fitness, T.scale)
         diagnostics["rival"] = alternatives[0] if alternatives else None
         diagnostics["alternatives"] = alternatives
@@ -310,7 +321,9 @@ class _FeatureRegistrator(BaseRegistrator[_FeatureConfig]):
         if not scored:
             drift = ", ".join(f"{T_h.scale:.3f}" for T_h in models)
             return None, None, {"scale": s, "skipped": f"scale drift {drift}"}
-        fitness, T = max(scored, key=lambda x: x[0])
+        scored.sort(key=lambda x: -x[0])
+        fitness, T = scored[0]
+        search.runner_ups += scored[1:]
         record: dict[str, object] = {"scale": s, "fitness": fitness, "result_scale": T.scale}
         if len(models) > 1:
             record["models"] = len(models)
@@ -453,15 +466,21 @@ def axis_turns(axes: F64) -> list[F64]:
 
 
 def _alternatives(
-    candidates: list[tuple[float, Sim3]], best: Sim3, count: int
+    candidates: list[tuple[float, Sim3]],
+    best: Sim3,
+    count: int,
+    centre: F64 | None = None,
+    apart: float = math.inf,
 ) -> list[dict[str, object]]:
     """Up to ``count`` best-scoring candidates that disagree with ``best`` and with each other
-    (> 10° or > 10 % in scale), best first, as JSON-ready records with their matrices."""
+    (> 10° or > 10 % in scale, or mapping the source point ``centre`` more than ``apart``
+    away), best first, as JSON-ready records with their matrices."""
     picked: list[tuple[float, Sim3]] = []
     for fitness, T in sorted(candidates, key=lambda c: -c[0]):
         if len(picked) >= count:
             break
-        if all(_disagree(T, other) for other in [best] + [t for _, t in picked]):
+        others = [best] + [t for _, t in picked]
+        if all(_disagree(T, other, centre, apart) for other in others):
             picked.append((fitness, T))
     return [
         {
@@ -474,10 +493,13 @@ def _alternatives(
     ]
 
 
-def _disagree(a: Sim3, b: Sim3) -> bool:
-    return (a.inverse() @ b).rotation_angle_deg() > 10.0 or abs(
-        math.log(a.scale / b.scale)
-    ) > math.log(1.1)
+def _disagree(a: Sim3, b: Sim3, centre: F64 | None = None, apart: float = math.inf) -> bool:
+    turned = (a.inverse() @ b).rotation_angle_deg() > 10.0
+    if turned or abs(math.log(a.scale / b.scale)) > math.log(1.1):
+        return True
+    if centre is None:
+        return False
+    return float(np.linalg.norm(a.apply(centre[None]) - b.apply(centre[None]))) > apart
 
 
 class RansacFpfh(_FeatureRegistrator):
