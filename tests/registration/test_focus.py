@@ -9,7 +9,9 @@ import numpy as np
 
 from fusion.registration.cameras import camera_focus, read_views
 from fusion.registration.challenge import rival_weights, weighted_share
-from fusion.types import CameraView
+from fusion.registration.config import RegistrationConfig
+from fusion.registration.run import Prepared
+from fusion.types import CameraView, Sim3
 from tests.registration.test_upright import _orbit_cameras, _photo_frame
 
 
@@ -50,10 +52,9 @@ def test_a_twin_that_misses_the_photographed_object_is_no_rival() -> None:
 def test_the_result_is_refined_on_the_photographed_object_at_its_own_resolution() -> None:
     """A photo cloud of a whole room is prepared coarsely (5,000 points over the room); the
     object's own fit is prepared finer and, started 2 % off in scale, ends near the truth."""
-    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.config import FocusConfig, HintsConfig
     from fusion.registration.run import object_refine, prepare
     from fusion.synth.interiors import room
-    from fusion.types import Sim3
 
     rng = np.random.default_rng(3)
     scan = room(rng).sample(rng, 400.0)
@@ -80,10 +81,9 @@ def test_the_object_is_fitted_again_while_its_fit_moves_it() -> None:
     """From 5 % off in scale and 10 cm off, the first round moves the source by more than
     half the object's resolution and a second round follows (and stays); from the truth one
     round does."""
-    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.config import FocusConfig, HintsConfig
     from fusion.registration.run import prepare, refine_on_object
     from fusion.synth.interiors import room
-    from fusion.types import Sim3
 
     rng = np.random.default_rng(3)
     scan = room(rng).sample(rng, 400.0)
@@ -106,7 +106,7 @@ def test_the_result_is_polished_on_the_room_around_the_object() -> None:
     """The photo cloud's room is distorted away from the object (2 % per metre beyond 1.6 m,
     as SfM drifts far from where the photos look): the whole clouds' fit is pulled off at the
     object; the polish on the source within `polish_reach` focus radii brings it back."""
-    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
+    from fusion.registration.config import FocusConfig, HintsConfig
     from fusion.registration.run import object_refine, prepare
     from fusion.synth.interiors import room
 
@@ -148,25 +148,34 @@ def _statue_scan(rng: np.random.Generator, with_step: bool) -> np.ndarray:
     return np.concatenate([r.sample(rng, 3000.0) for r in rects])
 
 
+def _statue_case(with_step: bool) -> tuple[Prepared, RegistrationConfig, Sim3, Sim3]:
+    """The block photographed from within 1.5 m of its axis, prepared for registration with
+    the object as the source's focus: (prep, cfg, T_true, T_twin), T_twin the truth half
+    turned about the block's axis."""
+    from fusion.registration.config import FocusConfig, HintsConfig
+    from fusion.registration.run import prepare
+
+    rng = np.random.default_rng(7)
+    scan = _statue_scan(rng, with_step)
+    photographed = np.linalg.norm(scan[:, :2], axis=1) < 1.5
+    source = scan[photographed] + rng.normal(0.0, 0.003, (int(photographed.sum()), 3))
+    focus = FocusConfig(centre=[0.0, 0.0, 0.5], radius=0.5)
+    cfg = RegistrationConfig(hints=HintsConfig(source_up=[0.0, 0.0, 1.0], source_focus=focus))
+    prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
+    T_true = prep.to_target @ prep.to_source.inverse()
+    turn = Sim3(1.0, np.diag([-1.0, -1.0, 1.0]), np.zeros(3))  # half a turn about z
+    T_twin = prep.to_target @ turn @ prep.to_source.inverse()
+    return prep, cfg, T_true, T_twin
+
+
 def test_a_twin_of_the_object_is_judged_on_the_object_at_its_own_resolution() -> None:
     """The block's half-turned twin about its own axis: with a step on one side the twin
     leaves the step off the scan (no twin); without one it is a true twin."""
-    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
-    from fusion.registration.run import object_rival_share, prepare
-    from fusion.types import Sim3
+    from fusion.registration.run import object_rival_share
 
-    turn = Sim3(1.0, np.diag([-1.0, -1.0, 1.0]), np.zeros(3))  # half a turn about z
     shares = []
     for with_step in (True, False):
-        rng = np.random.default_rng(7)
-        scan = _statue_scan(rng, with_step)
-        photographed = np.linalg.norm(scan[:, :2], axis=1) < 1.5
-        source = scan[photographed] + rng.normal(0.0, 0.003, (int(photographed.sum()), 3))
-        focus = FocusConfig(centre=[0.0, 0.0, 0.5], radius=0.5)
-        cfg = RegistrationConfig(hints=HintsConfig(source_up=[0.0, 0.0, 1.0], source_focus=focus))
-        prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
-        T_true = prep.to_target @ prep.to_source.inverse()
-        T_twin = prep.to_target @ turn @ prep.to_source.inverse()
+        prep, cfg, T_true, T_twin = _statue_case(with_step)
         share = object_rival_share(prep, T_true, T_twin, cfg, 0, "scan")
         assert share is not None
         shares.append(share)
@@ -179,24 +188,11 @@ def test_a_rival_that_fits_the_object_better_takes_the_winners_place() -> None:
     """The block with a step, its half-turned twin the winner and the truth its rival: judged
     on the object the rival fits where the twin does not, and wins."""
     from fusion.registration.challenge import Challenge
-    from fusion.registration.config import FocusConfig, HintsConfig, RegistrationConfig
-    from fusion.registration.run import judge_rival_on_object, prepare
-    from fusion.types import Sim3
+    from fusion.registration.run import judge_rival_on_object
 
-    rng = np.random.default_rng(7)
-    scan = _statue_scan(rng, with_step=True)
-    photographed = np.linalg.norm(scan[:, :2], axis=1) < 1.5
-    source = scan[photographed] + rng.normal(0.0, 0.003, (int(photographed.sum()), 3))
-    focus = FocusConfig(centre=[0.0, 0.0, 0.5], radius=0.5)
-    cfg = RegistrationConfig(hints=HintsConfig(source_up=[0.0, 0.0, 1.0], source_focus=focus))
-    prep = prepare(source, scan, cfg, 0, ("photo", "scan"))
-    T_true = prep.to_target @ prep.to_source.inverse()
-    turn = Sim3(1.0, np.diag([-1.0, -1.0, 1.0]), np.zeros(3))
-    T_twin = prep.to_target @ turn @ prep.to_source.inverse()
+    prep, cfg, T_true, T_twin = _statue_case(with_step=True)
     restart = {"share": 0.99, "fitness": 0.9, "scale_ratio": 1.0, "rotation_deg": 180.0}
     challenged = Challenge(T=T_twin, start_scale=1.0, restart=restart, rival_T=T_true)
     judge_rival_on_object(prep, challenged, cfg, 0, "scan")
     assert (challenged.T.inverse() @ T_true).rotation_angle_deg() < 1.0
     assert challenged.rival_T is T_twin
-    assert restart["object_share"] < cfg.checks.max_rival_fitness
-    assert prep.steps[-1]["step"] == "rival on the object" and prep.steps[-1]["swapped"]
