@@ -313,6 +313,12 @@ class RegistrationConfig(StrictModel):
     polish_points: int | None = Field(default=20_000, gt=10)
     """... prepared at up to this many points, finer than the whole clouds'
     (`preprocess.max_source_points`). Null: the whole clouds' fit is the result."""
+    object_shift: bool = True
+    """With `hints.source_focus`, the result is last moved by the translation that lays the
+    source points within `object_reach` focus radii of the object onto the scan near them
+    (rotation and scale kept; a shift beyond the object's resolution is not made): the room
+    around the object fixes how the photo cloud is turned and scaled, the object where it
+    stands."""
     checks: ChecksConfig = Field(default_factory=ChecksConfig)
     """Failure detection."""
 

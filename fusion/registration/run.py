@@ -416,6 +416,49 @@ def refine_on_object(
     return T
 
 
+def object_shift(
+    prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, target_name: str
+) -> Sim3:
+    """``T`` moved by the translation that lays the source points within ``object_reach``
+    focus radii of the photographed object onto the scan near them
+    (:func:`~fusion.registration.shift.plane_shift` at the object's own resolution), its
+    rotation and scale kept, prepared at up to ``polish_points``. On a 1.5 m bench whose
+    photo cloud bends a little away from it toward the room's walls, the fits on the object
+    and the room left it 11 mm off with every check passed (its width on the fused cloud
+    -1.75 %); shifted, 1.1 mm. A shift beyond one resolution is not this step's to make: T
+    is then kept."""
+    near = _object_points(prep, cfg) if cfg.object_shift else None
+    if near is None:
+        return T
+    from fusion.registration.shift import plane_shift
+
+    t0 = time.perf_counter()
+    points = cfg.polish_points or cfg.preprocess.max_source_points
+    ps_obj = prepare_cloud(near, cfg.preprocess, points, seed)
+    moved = T.apply(ps_obj.xyz)
+    pt_obj = prepare_near(prep, moved, cfg, seed, f"{target_name} (near the photographed object)")
+    resolution = max(pt_obj.voxel, T.scale * ps_obj.voxel)
+    fit = plane_shift(
+        moved, pt_obj.xyz, pt_obj.normals(3.0 * resolution), resolution, tree=pt_obj.tree
+    )
+    kept = bool(np.linalg.norm(fit.shift) <= resolution)
+    prep.steps.append(
+        {
+            "step": "object_shift",
+            "time_s": time.perf_counter() - t0,
+            "resolution": resolution,
+            "shift": fit.shift.tolist(),
+            "constrained_directions": fit.constrained,
+            "direction_points": fit.direction_points.tolist(),
+            "directions": fit.directions.T.tolist(),
+            "points": fit.points,
+            "iterations": fit.iterations,
+            "kept": kept,
+        }
+    )
+    return Sim3(1.0, np.eye(3), fit.shift) @ T if kept else T
+
+
 def _polish(
     prep: Prepared, T: Sim3, cfg: RegistrationConfig, seed: int, name: str
 ) -> tuple[Sim3, float | None]:
@@ -633,4 +676,5 @@ def register_once(
         prep.steps.extend(steps)
     challenged.T = refine_on_object(prep, challenged.T, cfg, seed, target_name)
     judge_rival_on_object(prep, challenged, cfg, seed, target_name)
+    challenged.T = object_shift(prep, challenged.T, cfg, seed, target_name)
     return finish(prep, challenged.T, coarse, challenged, cfg, time.perf_counter() - t0)
