@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -124,6 +124,11 @@ class FaceFit:
         min_face_points: fewer face points than this: no face.
         flat_m: a face's points (10th to 90th percentile of their depth) lie within this of
             the plane fitted to them, ...
+        side_flat_m: ``flat_m`` of the four upright sides: a photo cloud's points on an
+            upright face spread deeper (the matching windows near its top edge straddle the
+            top and the face), and a fused face holds the scan's points and the photos' a
+            millimetre or two apart; a top keeps ``flat_m``, which tells a rounded head from
+            a flat top.
         max_lean: ... which leans at most this much (depth per metre across; a steeper fit
             is taken square); a rounded top (its points' normals also near the axis) lies on
             no plane and is a cap or an edge.
@@ -139,11 +144,12 @@ class FaceFit:
     min_edge_points: int = 2
     nth: int = 3
     face_depth_m: float = 0.03
-    cap_rms_m: float = 0.004
+    cap_rms_m: float = 0.005
     normal_cos: float = 0.9
     face_share: float = 0.2
     min_face_points: int = 10
     flat_m: float = 0.008
+    side_flat_m: float = 0.010
     max_lean: float = 0.25
     max_gap_m: float = 0.015
 
@@ -416,8 +422,9 @@ def standing_object(
     axes = np.array([[np.cos(a), np.sin(a), 0.0], [-np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
     coords, along = q @ axes.T, np.abs(n @ axes.T)
     across = ((1, 2), (0, 2), (0, 1))
+    upright = replace(f, flat_m=f.side_flat_m)
     found = [
-        outer_side(sign * coords[:, i], along[:, i], coords[:, across[i]], f)
+        outer_side(sign * coords[:, i], along[:, i], coords[:, across[i]], upright)
         for i in (0, 1)
         for sign in (1.0, -1.0)
     ]

@@ -290,7 +290,26 @@ def test_a_face_whose_points_stand_out_toward_its_top_edge_is_a_face() -> None:
     bench[side, 1] += 0.2 * (bench[side, 2] - 0.39)
     cloud = _scene(rng, bench, size, 12.0)
     seg = standing_object(cloud)
-    square = standing_object(cloud, fit=FaceFit(max_lean=0.0))  # the face must be square
+    # The face must be square (at the top's flatness: upright sides allow more, see below).
+    square = standing_object(cloud, fit=FaceFit(max_lean=0.0, side_flat_m=0.008))
     assert seg.sides[2] == "face" and square.sides[2] == "edge"
     assert abs(seg.box.extents[1] - size[1]) < 0.0075  # the face's median, not its outer points
     assert abs(square.box.extents[1] - size[1]) > 0.012
+
+
+def test_a_fused_face_of_two_layers_a_few_millimetres_apart_is_a_face() -> None:
+    """The seat's seen side in a fused cloud: the scan's points and the photos' 8 mm apart,
+    with 1.5 mm more noise, spread about 9 mm deep: an upright face (`side_flat_m`), measured
+    between the two layers; at the top's flatness (8 mm) its outer points are taken."""
+    rng = np.random.default_rng(32)
+    size = np.array([1.5, 0.4, 0.45])
+    bench = _bench(rng, *size)
+    side = bench[bench[:, 1] > 0.199]
+    layers = np.vstack([side, side + np.array([0.0, 0.008, 0.0])])
+    layers[:, 1] += rng.normal(0.0, 0.0015, len(layers))
+    cloud = _scene(rng, np.vstack([bench[bench[:, 1] <= 0.199], layers]), size, 12.0)
+    seg = standing_object(cloud)
+    strict = standing_object(cloud, fit=FaceFit(side_flat_m=0.008))
+    assert seg.sides[2] == "face" and strict.sides[2] != "face"
+    assert abs(seg.box.extents[1] - size[1]) < 0.003
+    assert strict.box.extents[1] - size[1] > 0.008
