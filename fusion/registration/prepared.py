@@ -211,6 +211,8 @@ class Prepared:
             frame (``hints.source_focus``); None without one.
         source_centred: (N, 3) every source point in the centred frame; None when not kept
             (it is, with a ``source_focus``, for the object's own fit).
+        object_clouds: the source near the photographed object, prepared at up to so many
+            points (the key), once per attempt (its fits, rounds and shift reuse it).
     """
 
     ps: PreparedCloud
@@ -223,6 +225,7 @@ class Prepared:
     focus: tuple[F64, F64] | None = None
     source_focus: tuple[F64, float] | None = None
     source_centred: F64 | None = None
+    object_clouds: dict[int, PreparedCloud] = field(default_factory=dict)
 
     def uncentred(self, T: Sim3) -> Sim3:
         """``T`` between the centred frames as T_target_source between the input frames."""

@@ -256,6 +256,19 @@ def _object_points(prep: Prepared, cfg: RegistrationConfig) -> F64 | None:
     return near
 
 
+def _object_cloud(
+    prep: Prepared, cfg: RegistrationConfig, points: int, seed: int
+) -> PreparedCloud | None:
+    """The :func:`_object_points` prepared at up to ``points`` points (None where there are
+    none to fit), prepared once per attempt."""
+    if points not in prep.object_clouds:
+        near = _object_points(prep, cfg)
+        if near is None:
+            return None
+        prep.object_clouds[points] = prepare_cloud(near, cfg.preprocess, points, seed)
+    return prep.object_clouds[points]
+
+
 def object_fits(
     prep: Prepared, starts: list[Sim3], cfg: RegistrationConfig, seed: int, target_name: str
 ) -> list[tuple[float, Sim3]] | None:
@@ -268,12 +281,11 @@ def object_fits(
     where the part's faces are flat); 0 where the fit's scale ran from its start's by more
     than the fine chain may change it (a copy shrunk onto a patch of floor fits better than
     anything)."""
-    near = _object_points(prep, cfg)
-    if near is None:
+    ps_obj = _object_cloud(prep, cfg, cfg.preprocess.max_source_points, seed)
+    if ps_obj is None:
         return None
     from scipy.spatial import cKDTree
 
-    ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
     weights = structure_weights(ps_obj.xyz)
     name = f"{target_name} (near the photographed object)"
     out: list[tuple[float, Sim3]] = []
@@ -370,11 +382,10 @@ def object_refine(
     off in scale (4.6 cm at the statue) passed every check. Fitted at its own resolution the
     object leaves that minimum (from the wrong and the right start alike it ended within
     0.25 % and 9 mm of the truth), and the whole clouds then settle in the right one."""
-    near = _object_points(prep, cfg)
-    if near is None:
-        return T
     t0 = time.perf_counter()
-    ps_obj = prepare_cloud(near, cfg.preprocess, cfg.preprocess.max_source_points, seed)
+    ps_obj = _object_cloud(prep, cfg, cfg.preprocess.max_source_points, seed)
+    if ps_obj is None:
+        return T
     name = f"{target_name} (near the photographed object)"
     pt_obj = prepare_near(prep, T.apply(ps_obj.xyz), cfg, seed, name)
     T_obj, _ = fine_chain(ps_obj, pt_obj, T, cfg, seed)
@@ -427,14 +438,15 @@ def object_shift(
     and the room left it 11 mm off with every check passed (its width on the fused cloud
     -1.75 %); shifted, 1.1 mm. A shift beyond one resolution is not this step's to make: T
     is then kept."""
-    near = _object_points(prep, cfg) if cfg.object_shift else None
-    if near is None:
+    if not cfg.object_shift:
+        return T
+    t0 = time.perf_counter()
+    points = cfg.polish_points or cfg.preprocess.max_source_points
+    ps_obj = _object_cloud(prep, cfg, points, seed)
+    if ps_obj is None:
         return T
     from fusion.registration.shift import plane_shift
 
-    t0 = time.perf_counter()
-    points = cfg.polish_points or cfg.preprocess.max_source_points
-    ps_obj = prepare_cloud(near, cfg.preprocess, points, seed)
     moved = T.apply(ps_obj.xyz)
     pt_obj = prepare_near(prep, moved, cfg, seed, f"{target_name} (near the photographed object)")
     resolution = max(pt_obj.voxel, T.scale * ps_obj.voxel)
@@ -442,6 +454,13 @@ def object_shift(
         moved, pt_obj.xyz, pt_obj.normals(3.0 * resolution), resolution, tree=pt_obj.tree
     )
     kept = bool(np.linalg.norm(fit.shift) <= resolution)
+    if not kept:
+        log.warning(
+            "the photographed object lies %.3g target units from where the room puts it, "
+            "more than its resolution (%.3g): the result stays the room's",
+            float(np.linalg.norm(fit.shift)),
+            resolution,
+        )
     prep.steps.append(
         {
             "step": "object_shift",

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fusion.registration.classical.icp import robust_weights
 from fusion.registration.preprocess import query_workers
 from fusion.types import F64
 
@@ -82,7 +83,7 @@ def plane_shift(
             return PlaneShift(np.zeros(3), 0, points, it, lam, V)
         n = target_normals[idx[ok]]
         r = np.einsum("ij,ij->i", x[ok] - target[idx[ok]], n)
-        w = np.where(np.abs(r) < k, (1.0 - (r / k) ** 2) ** 2, 0.0)
+        w = robust_weights(r, "tukey", k)
         if w.sum() <= 0:
             return PlaneShift(np.zeros(3), 0, points, it, lam, V)
         H = (n * w[:, None]).T @ n

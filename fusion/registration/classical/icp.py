@@ -225,7 +225,9 @@ def refine_open3d(
     return T_delta @ T_target_source_init, max_iterations, True
 
 
-def _robust_weights(r: np.ndarray, kernel: str, k: float) -> np.ndarray:
+def robust_weights(r: np.ndarray, kernel: str, k: float) -> np.ndarray:
+    """IRLS weights of the residuals ``r`` under ``kernel`` (tukey, huber or none) at scale
+    ``k``."""
     a = np.abs(r)
     if kernel == "tukey":
         return np.where(a < k, (1.0 - (a / k) ** 2) ** 2, 0.0)
@@ -278,7 +280,7 @@ class IcpPointToPlane(BaseRegistrator[IcpPointToPlaneConfig]):
             c = x.mean(axis=0)
             r = np.einsum("ij,ij->i", x - target[idx[ok]], n)
             J = plane_jacobian(x - c, n, cfg.with_scale)
-            w = _robust_weights(r, cfg.kernel, k)
+            w = robust_weights(r, cfg.kernel, k)
             if w.sum() <= 0:
                 break
             Jw = J * w[:, None]
